@@ -1,0 +1,167 @@
+"""Ligand source α_ξ(x, t) = k_b (Q_L/Q) ι(x) g(t)  (MODEL.md §4).
+
+Time kernels g(t) (1/s, unit integral) live in :data:`KERNELS`; spatial
+patterns ι(x) ≥ 0 (mean 1 over the domain) in :data:`PATTERNS`.  Adding one
+is a function or class registered there; the solvers only ever call
+:meth:`LigandSource.alpha`.
+
+Kernels
+    ``gamma``  g(t) = (t − t_d)^(k−1) exp(−(t − t_d)/θ) / (Γ(k) θ^k) for t > t_d.
+    ``step``   g(t) = 1/θ on [t_d, t_d + θ).
+    ``none``   g ≡ 0.
+Patterns
+    ``uniform`` ι ≡ 1.
+    ``spots``   ι ∝ b + Σ_j exp(−|x − c_j|² / (2 r²)), c_j drawn uniformly in the
+                domain (at least r from the rim) by numpy's PCG64 with the
+                scene's seed (the same seed gives the same pattern on every machine),
+                then scaled to mean 1 (area-weighted).
+    ``file``    ι read from a ``.npy`` array of values at the cell centres,
+                scaled to mean 1.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["GammaKernel", "StepKernel", "NoKernel", "KERNELS", "PATTERNS", "LigandSource",
+           "spot_pattern", "make_kernel", "make_pattern", "make_ligand"]
+
+
+@dataclasses.dataclass(frozen=True)
+class GammaKernel:
+    shape: float = 2.0
+    scale: float = 200.0
+    delay: float = 0.0
+
+    def __call__(self, t):
+        s = np.asarray(t, dtype=float) - self.delay
+        pos = np.where(s > 0, s, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.exp((self.shape - 1) * np.log(np.where(pos > 0, pos, 1.0)) - pos / self.scale
+                       - math.lgamma(self.shape) - self.shape * math.log(self.scale))
+        return np.where(s > 0, g, 0.0) if np.ndim(t) else float(np.where(s > 0, g, 0.0))
+
+    @property
+    def peak_time(self) -> float:
+        return self.delay + max(self.shape - 1.0, 0.0) * self.scale
+
+    def breakpoints(self):
+        return (self.delay,)
+
+
+@dataclasses.dataclass(frozen=True)
+class StepKernel:
+    duration: float = 200.0
+    delay: float = 0.0
+
+    def __call__(self, t):
+        s = np.asarray(t, dtype=float) - self.delay
+        g = np.where((s >= 0) & (s < self.duration), 1.0 / self.duration, 0.0)
+        return g if np.ndim(t) else float(g)
+
+    @property
+    def peak_time(self) -> float:
+        return self.delay
+
+    def breakpoints(self):
+        return (self.delay, self.delay + self.duration)
+
+
+@dataclasses.dataclass(frozen=True)
+class NoKernel:
+    def __call__(self, t):
+        return 0.0 * np.asarray(t, dtype=float) if np.ndim(t) else 0.0
+
+    peak_time = 0.0
+
+    def breakpoints(self):
+        return ()
+
+
+KERNELS: dict[str, Callable] = {
+    "gamma": lambda c: GammaKernel(c.kernel_shape, c.kernel_scale, c.kernel_delay),
+    "step": lambda c: StepKernel(c.kernel_scale, c.kernel_delay),
+    "none": lambda c: NoKernel(),
+}
+
+
+def _normalise(values, weights):
+    values = np.asarray(values, dtype=float)
+    if np.any(values < 0) or not np.all(np.isfinite(values)):
+        raise ValueError("ligand pattern must be finite and >= 0")
+    mean = np.sum(values * weights) / np.sum(weights)
+    if mean <= 0:
+        raise ValueError("ligand pattern has zero mean")
+    return values / mean
+
+
+def spot_pattern(points, weights, count, radius, background, seed, domain_radius, shape="disk"):
+    """Gaussian spots at seeded random centres; mean 1 over the weighted points."""
+    rng = np.random.Generator(np.random.PCG64(seed))
+    inner = max(domain_radius - radius, 0.0)
+    if shape == "disk":
+        r = inner * np.sqrt(rng.random(count))
+        a = 2 * np.pi * rng.random(count)
+        centres = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+    else:
+        centres = (2 * rng.random((count, 2)) - 1) * inner
+    d2 = ((points[:, None, :] - centres[None, :, :]) ** 2).sum(-1)
+    values = background + np.exp(-d2 / (2 * radius ** 2)).sum(1)
+    return _normalise(values, weights)
+
+
+PATTERNS: dict[str, Callable] = {
+    "uniform": lambda c, pts, w, R, shape: np.ones(len(pts)),
+    "spots": lambda c, pts, w, R, shape: spot_pattern(pts, w, c.spot_count, c.spot_radius, c.background,
+                                                     c.seed, R, shape),
+    "file": lambda c, pts, w, R, shape: _normalise(np.load(c.pattern_file), w),
+}
+
+
+def make_kernel(config):
+    return KERNELS[config.kernel](config)
+
+
+def make_pattern(config, points, weights, domain_radius, shape="disk"):
+    values = PATTERNS[config.pattern](config, np.asarray(points), np.asarray(weights), domain_radius, shape)
+    if len(values) != len(points):
+        raise ValueError(f"ligand pattern has {len(values)} values for {len(points)} points")
+    return values
+
+
+class LigandSource:
+    """α_ξ(x, t) = k_b (Q_L/Q) ι(x) g(t).
+
+    Parameters
+    ----------
+    kernel : callable g(t)
+    pattern : ndarray ι at the solver's points (mean 1), or None for uniform (scalar output)
+    binding_rate, amount_ratio : float
+        k_b and Q_L/Q.
+    """
+
+    def __init__(self, kernel, pattern, binding_rate, amount_ratio):
+        self.kernel = kernel
+        self.pattern = None if pattern is None else np.asarray(pattern, dtype=float)
+        self.binding_rate = float(binding_rate)
+        self.amount_ratio = float(amount_ratio)
+
+    def amplitude(self, t) -> float:
+        """k_b (Q_L/Q) g(t): the domain mean of α at time t."""
+        return self.binding_rate * self.amount_ratio * self.kernel(t)
+
+    def alpha(self, t):
+        a = self.amplitude(t)
+        return a if self.pattern is None else a * self.pattern
+
+
+def make_ligand(ligand_config, physics, points=None, weights=None, domain_radius=None, shape="disk"):
+    """The scene's source; without ``points`` a uniform (well-mixed) source."""
+    kernel = make_kernel(ligand_config)
+    pattern = None
+    if points is not None:
+        pattern = make_pattern(ligand_config, points, weights, domain_radius, shape)
+    return LigandSource(kernel, pattern, physics.binding_rate, ligand_config.amount_ratio)

@@ -1,0 +1,459 @@
+"""Scenes: one run's geometry, parameters, laws, solver settings and outputs.
+
+A scene is a TOML file with the sections below.  :func:`load_scene` reads it,
+converts every quantity once to the internal µm–s–MPa system
+(:mod:`fipy_rafts.units`), fills defaults, validates, and returns a frozen
+:class:`Scene`.  ``overrides`` (the CLI's ``--set section.key=value``) are
+applied before validation.  Any problem raises :class:`SceneError` with one
+line naming the key and what is allowed; nothing is written for an invalid
+scene.
+
+Sections and keys (defaults in brackets) are documented on the dataclasses
+below; ``fipy-rafts show-defaults`` prints them all.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .parameters import PARAMETER_SETS
+from .units import INTERNAL, UnitError, format_quantity, to_internal
+
+__all__ = ["SceneError", "Scene", "load_scene", "scene_from_dict", "SECTIONS",
+           "MeshConfig", "Physics", "ViscosityConfig", "LigandConfig", "InitialConfig",
+           "TimeConfig", "SolverConfig", "ObservablesConfig", "OutputConfig", "SceneInfo"]
+
+
+class SceneError(ValueError):
+    """Invalid scene input (one line: key and what is allowed)."""
+
+
+# ---------------------------------------------------------------- field helpers
+def _f(default, kind, doc, check=None, choices=None):
+    """A schema field: ``kind`` is a dimension name of :data:`units.INTERNAL`,
+    or one of "str", "int", "bool", "choice", "list:<dimension>"."""
+    return dataclasses.field(default=default, metadata={"kind": kind, "doc": doc, "check": check,
+                                                        "choices": choices})
+
+
+def _positive(x):
+    return None if x > 0 else "must be > 0"
+
+
+def _nonneg(x):
+    return None if x >= 0 else "must be >= 0"
+
+
+def _fraction(x):
+    return None if 0 <= x <= 1 else "must lie in [0, 1]"
+
+
+def _open_fraction(x):
+    return None if 0 < x < 1 else "must lie in (0, 1)"
+
+
+# ---------------------------------------------------------------- sections
+@dataclasses.dataclass(frozen=True)
+class SceneInfo:
+    """[scene]: what the run is."""
+    name: str = _f("unnamed", "str", "short name, used for the results folder")
+    description: str = _f("", "str", "free text")
+    model: str = _f("full", "choice", "which physics: full (species + mechanics), species "
+                    "(phi = 1 + prescribed), mechanics (given species), well-mixed (0D ODEs)",
+                    choices=("full", "species", "mechanics", "well-mixed"))
+    solver: str = _f("staggered", "choice", "staggered FiPy solver or the monolithic FE baseline",
+                     choices=("staggered", "monolithic"))
+
+
+@dataclasses.dataclass(frozen=True)
+class MeshConfig:
+    """[mesh]: Gmsh geometry (geometry/*.geo)."""
+    shape: str = _f("disk", "choice", "domain shape", choices=("disk", "square"))
+    radius: float = _f(5.0, "length", "disk radius R (square: half side)", _positive)
+    cell_size: float = _f(0.25, "length", "target triangle edge in the bulk", _positive)
+    rim_size: float | None = _f(None, "length", "edge at the rim (default: cell_size)", _positive)
+    rim_width: float = _f(1.0, "length", "band over which rim_size grades to cell_size", _positive)
+
+
+@dataclasses.dataclass(frozen=True)
+class Physics:
+    """[parameters]: physical parameters (MODEL.md §2–§6), internal units µm, s, MPa."""
+    set: str = _f("consistent", "choice", "named parameter set for epsilon and gamma (MODEL.md §6)",
+                  choices=tuple(PARAMETER_SETS))
+    young_modulus: float = _f(5.0, "stress", "Young's modulus E (G = E/3); paper range 2-13 MPa", _positive)
+    outer_pressure: float = _f(0.8, "stress", "outer pressure p_o of the follower traction; 0-1.2 MPa",
+                               _nonneg)
+    mobility_xi: float = _f(70.0, "mobility", "mobility L of GPCR (7e-17 m^2/(Pa s))", _positive)
+    mobility_zeta: float = _f(70.0, "mobility", "mobility L of MRP", _positive)
+    mobility_law: str = _f("constant", "choice", "constant L, or degenerate L n (1 - n) (option, "
+                           "not the paper's)", choices=("constant", "degenerate"))
+    well_compliance: float | None = _f(None, "compliance", "epsilon of the double well "
+                                       "(1/(2 eps)) n(1-n)(1-2n); default from the set", _positive)
+    gradient_coefficient: float | None = _f(None, "gradient_energy", "gamma of -gamma lap n; default "
+                                            "from the set", _positive)
+    coupling_xi: float = _f(5.25, "stress", "w_xi, thickening coupling of GPCR", _nonneg)
+    coupling_zeta: float = _f(2.25, "stress", "w_zeta, thickening coupling of MRP", _nonneg)
+    coupling_scaling: str = _f("proportional", "choice", "fixed w_i, or w_i * E / coupling_reference_modulus",
+                               choices=("fixed", "proportional"))
+    coupling_reference_modulus: float = _f(5.0, "stress", "E at which w_i take their table values",
+                                           _positive)
+    binding_rate: float = _f(5.18, "", "k_b of the ligand source alpha = k_b (Q_L/Q) iota g(t)", _nonneg)
+    decay_xi: float = _f(1.1e-3, "rate", "delta_xi, GPCR deactivation", _nonneg)
+    decay_zeta: float = _f(1e-7, "rate", "delta_zeta, MRP deactivation", _nonneg)
+    inhibition_xi: float = _f(1.25e-2, "rate", "beta_xi_zeta, MRP inhibition of GPCR", _nonneg)
+    activation_zeta: float = _f(1.28e-2, "rate", "beta_zeta_xi, GPCR activation of MRP", _nonneg)
+    density_ratio: float = _f(1.35, "", "rho_P / rho_L of the K_r mixture rule", _positive)
+    include_zeta: bool = _f(True, "bool", "solve the MRP species (false: zeta stays at its initial value)")
+
+    @property
+    def shear_modulus(self) -> float:
+        return self.young_modulus / 3.0
+
+    @property
+    def epsilon(self) -> float:
+        return PARAMETER_SETS[self.set]["well_compliance"] if self.well_compliance is None \
+            else self.well_compliance
+
+    @property
+    def gamma(self) -> float:
+        return PARAMETER_SETS[self.set]["gradient_coefficient"] if self.gradient_coefficient is None \
+            else self.gradient_coefficient
+
+    @property
+    def couplings(self) -> tuple[float, float]:
+        """Effective (w_xi, w_zeta) after the scaling with E."""
+        s = self.young_modulus / self.coupling_reference_modulus if self.coupling_scaling == "proportional" \
+            else 1.0
+        return self.coupling_xi * s, self.coupling_zeta * s
+
+
+@dataclasses.dataclass(frozen=True)
+class ViscosityConfig:
+    """[viscosity]: Kelvin-Voigt viscosity law (MODEL.md §5; fipy_rafts.viscosity)."""
+    law: str = _f("strain-sensitive", "choice", "a registered law (fipy_rafts.viscosity.LAWS)",
+                  choices=("newtonian", "strain-sensitive"))
+    eta0: float = _f(1e-4, "viscosity", "eta (newtonian) or eta0 (strain-sensitive); 100 Pa s", _nonneg)
+    tau: float = _f(17.35, "", "strain sensitivity tau of eta0 [1 + tau (tr C - 3)]", _nonneg)
+
+
+@dataclasses.dataclass(frozen=True)
+class LigandConfig:
+    """[ligand]: source alpha_xi = k_b (Q_L/Q) iota(x) g(t) (fipy_rafts.ligand)."""
+    amount_ratio: float = _f(0.6, "", "Q_L / Q, the amount of ligand", _nonneg)
+    kernel: str = _f("gamma", "choice", "time kernel g(t)", choices=("gamma", "step", "none"))
+    kernel_shape: float = _f(2.0, "", "Gamma shape k", _positive)
+    kernel_scale: float = _f(200.0, "time", "Gamma scale theta (step: duration)", _positive)
+    kernel_delay: float = _f(0.0, "time", "time shift of the kernel", _nonneg)
+    pattern: str = _f("spots", "choice", "spatial pattern iota(x), mean 1 over the domain",
+                      choices=("uniform", "spots", "file"))
+    spot_count: int = _f(6, "int", "number of Gaussian spots", lambda n: None if n >= 1 else "must be >= 1")
+    spot_radius: float = _f(0.8, "length", "Gaussian spot radius", _positive)
+    background: float = _f(0.2, "", "background level between spots (before normalisation)", _nonneg)
+    seed: int = _f(1, "int", "seed of the spot positions (same seed, same pattern)")
+    pattern_file: str = _f("", "str", "npy file of iota at cell centres (pattern = 'file')")
+
+
+@dataclasses.dataclass(frozen=True)
+class InitialConfig:
+    """[initial]: initial state (u = 0)."""
+    xi: float = _f(0.1, "", "initial GPCR fraction xi0", _fraction)
+    zeta: float = _f(0.01, "", "initial MRP fraction zeta0", _fraction)
+    noise: float = _f(0.0, "", "amplitude of uniform random noise added to xi", _nonneg)
+    noise_seed: int = _f(0, "int", "seed of the noise")
+
+
+@dataclasses.dataclass(frozen=True)
+class TimeConfig:
+    """[time]: time span and step control."""
+    end: float = _f(3600.0, "time", "final time", _positive)
+    dt_initial: float = _f(1.0, "time", "first step", _positive)
+    dt_min: float = _f(1e-7, "time", "smallest step; reaching it stops the run", _positive)
+    dt_max: float = _f(20.0, "time", "largest step", _positive)
+    adaptive: bool = _f(True, "bool", "adapt the step to the error estimate")
+    tolerance: float = _f(1e-3, "", "local error tolerance of the adaptive step", _positive)
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """[solver]: nonlinear and linear solvers."""
+    coupling: str = _f("anderson", "choice", "staggered sweeps: plain Gauss-Seidel or accelerated",
+                       choices=("gauss-seidel", "aitken", "anderson"))
+    coupling_tolerance: float = _f(1e-6, "", "relative coupled residual per step", _positive)
+    max_sweeps: int = _f(30, "int", "sweeps per step before the step is rejected",
+                         lambda n: None if n >= 1 else "must be >= 1")
+    newton_tolerance: float = _f(1e-8, "", "relative nonlinear residual of the mechanics", _positive)
+    newton_max_iterations: int = _f(20, "int", "Newton iterations per mechanics solve",
+                                    lambda n: None if n >= 1 else "must be >= 1")
+    linear_solver: str = _f("lu", "choice", "linear solver (Krylov options are checked against LU)",
+                            choices=("lu", "gmres"))
+    mechanics: str = _f("auto", "choice", "auto drops the viscous term when eta/(4G) << dt",
+                        choices=("auto", "quasi-static", "viscous"))
+    species_min: float = _f(-0.5, "", "stop when a species falls below this")
+    species_max: float = _f(1.5, "", "stop when a species rises above this")
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservablesConfig:
+    """[observables]: raft selector f = 1 + tanh(chi (phi - phi_bar)) and thresholds (MODEL.md §7)."""
+    raft_threshold: float = _f(1.1, "", "phi_bar of the raft selector", _positive)
+    raft_sharpness: float = _f(50.0, "", "chi of the raft selector", _positive)
+    lifespan_threshold: float = _f(0.05, "", "raft lifespan: time with phi_Lo above this", _open_fraction)
+
+
+@dataclasses.dataclass(frozen=True)
+class OutputConfig:
+    """[output]: what is written where."""
+    directory: str = _f("results", "str", "parent folder; the run writes <directory>/<scene.name>")
+    snapshot_times: tuple = _f((), "list:time", "times of field snapshots (npz, VTU, PNG)")
+    figures: bool = _f(True, "bool", "write PNG figures")
+    vtu: bool = _f(True, "bool", "write VTU snapshots (meshio)")
+    checkpoint_interval: float = _f(600.0, "time", "simulated time between checkpoints", _positive)
+    log_interval: float = _f(5.0, "", "wall seconds between progress lines", _positive)
+
+
+SECTIONS = {
+    "scene": SceneInfo, "mesh": MeshConfig, "parameters": Physics, "viscosity": ViscosityConfig,
+    "ligand": LigandConfig, "initial": InitialConfig, "time": TimeConfig, "solver": SolverConfig,
+    "observables": ObservablesConfig, "output": OutputConfig,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """The frozen configuration of one run (all values in internal units)."""
+    scene: SceneInfo = dataclasses.field(default_factory=SceneInfo)
+    mesh: MeshConfig = dataclasses.field(default_factory=MeshConfig)
+    parameters: Physics = dataclasses.field(default_factory=Physics)
+    viscosity: ViscosityConfig = dataclasses.field(default_factory=ViscosityConfig)
+    ligand: LigandConfig = dataclasses.field(default_factory=LigandConfig)
+    initial: InitialConfig = dataclasses.field(default_factory=InitialConfig)
+    time: TimeConfig = dataclasses.field(default_factory=TimeConfig)
+    solver: SolverConfig = dataclasses.field(default_factory=SolverConfig)
+    observables: ObservablesConfig = dataclasses.field(default_factory=ObservablesConfig)
+    output: OutputConfig = dataclasses.field(default_factory=OutputConfig)
+    source: str = ""
+
+    def mesh_spec(self):
+        from .mesh import MeshSpec
+        m = self.mesh
+        return MeshSpec(shape=m.shape, radius=m.radius, cell_size=m.cell_size, rim_size=m.rim_size,
+                        rim_width=m.rim_width)
+
+    def replace(self, **sections) -> "Scene":
+        """A copy with some keys changed: ``scene.replace(time={"end": 10.0})`` (internal units)."""
+        data = self.to_dict(units=False)
+        for sec, vals in sections.items():
+            data.setdefault(sec, {}).update(vals)
+        return scene_from_dict(data, source=self.source)
+
+    def to_dict(self, units: bool = True) -> dict:
+        """Every value; with ``units`` as strings with their internal units (for provenance)."""
+        out = {}
+        for name, cls in SECTIONS.items():
+            sec = getattr(self, name)
+            table = {}
+            for fld in dataclasses.fields(cls):
+                v = getattr(sec, fld.name)
+                kind = fld.metadata["kind"]
+                if v is None and name == "parameters":
+                    v = {"well_compliance": sec.epsilon, "gradient_coefficient": sec.gamma}.get(fld.name)
+                if v is None:
+                    continue
+                if units and kind in INTERNAL:
+                    v = format_quantity(v, kind)
+                elif units and kind.startswith("list:"):
+                    v = [format_quantity(x, kind[5:]) for x in v]
+                elif isinstance(v, tuple):
+                    v = list(v)
+                table[fld.name] = v
+            out[name] = table
+        return out
+
+    def to_toml(self) -> str:
+        """The resolved scene as TOML (every value, with units)."""
+        lines = [f"# resolved scene (source: {self.source or 'defaults'})"]
+        for name, table in self.to_dict(units=True).items():
+            lines.append(f"\n[{name}]")
+            for k, v in table.items():
+                lines.append(f"{k} = {_toml_value(v)}")
+        return "\n".join(lines) + "\n"
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(v)
+
+
+# ---------------------------------------------------------------- loading
+def _convert(section: str, fld: dataclasses.Field, value: Any):
+    key = f"{section}.{fld.name}"
+    md = fld.metadata
+    kind = md["kind"]
+    try:
+        if kind == "str":
+            if not isinstance(value, str):
+                raise SceneError(f"{key}: expected a string, got {value!r}")
+            return value
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise SceneError(f"{key}: expected true or false, got {value!r}")
+            return value
+        if kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise SceneError(f"{key}: expected an integer, got {value!r}")
+            return value
+        if kind == "choice":
+            if value not in md["choices"]:
+                close = difflib.get_close_matches(str(value), md["choices"], n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise SceneError(f"{key}: {value!r} is not one of {', '.join(md['choices'])}{hint}")
+            return value
+        if kind.startswith("list:"):
+            if not isinstance(value, (list, tuple)):
+                raise SceneError(f"{key}: expected a list, got {value!r}")
+            return tuple(to_internal(v, kind[5:], key) for v in value)
+        x = to_internal(value, kind, key)
+        if not math.isfinite(x):
+            raise SceneError(f"{key}: must be finite, got {value!r}")
+        return x
+    except UnitError as exc:
+        raise SceneError(str(exc)) from None
+
+
+def _check(section: str, fld: dataclasses.Field, value):
+    check = fld.metadata["check"]
+    if check is None or value is None:
+        return
+    kind = fld.metadata["kind"]
+    values = value if kind.startswith("list:") else (value,)
+    for v in values:
+        msg = check(v)
+        if msg:
+            unit = INTERNAL.get(kind, "")
+            shown = f"{v:g} {unit}".strip() if isinstance(v, float) else repr(v)
+            raise SceneError(f"{section}.{fld.name}: {msg}, got {shown}")
+
+
+def _all_keys():
+    return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
+
+
+def scene_from_dict(data: dict, source: str = "") -> Scene:
+    """Build and validate a :class:`Scene` from a nested dict (TOML layout)."""
+    sections = {}
+    for sec_name, table in data.items():
+        if sec_name not in SECTIONS:
+            close = difflib.get_close_matches(sec_name, list(SECTIONS), n=1)
+            hint = f" (did you mean [{close[0]}]?)" if close else ""
+            raise SceneError(f"[{sec_name}]: unknown section{hint}; sections are {', '.join(SECTIONS)}")
+        if not isinstance(table, dict):
+            raise SceneError(f"{sec_name}: expected a table [{sec_name}], got {table!r}")
+    for sec_name, cls in SECTIONS.items():
+        table = dict(data.get(sec_name, {}))
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        kwargs = {}
+        for key, value in table.items():
+            if key not in fields:
+                close = difflib.get_close_matches(key, list(fields), n=1)
+                if not close:
+                    close = [k for k in difflib.get_close_matches(key, [k.split(".")[1] for k in _all_keys()], n=1)]
+                    close = [k for k in _all_keys() if close and k.endswith("." + close[0])][:1]
+                    hint = f" (did you mean {close[0]}?)" if close else ""
+                else:
+                    hint = f" (did you mean {sec_name}.{close[0]}?)"
+                raise SceneError(f"{sec_name}.{key}: unknown key{hint}; keys of [{sec_name}] are "
+                                 f"{', '.join(fields)}")
+            kwargs[key] = _convert(sec_name, fields[key], value)
+        for name, fld in fields.items():
+            _check(sec_name, fld, kwargs.get(name, fld.default))
+        sections[sec_name] = cls(**kwargs)
+    scene = Scene(**sections, source=source)
+    _cross_checks(scene)
+    return scene
+
+
+def _cross_checks(s: Scene):
+    if s.mesh.cell_size >= s.mesh.radius:
+        raise SceneError(f"mesh.cell_size: must be smaller than mesh.radius = {s.mesh.radius:g} um, "
+                         f"got {s.mesh.cell_size:g} um")
+    if s.mesh.rim_size is not None and s.mesh.rim_size >= s.mesh.radius:
+        raise SceneError(f"mesh.rim_size: must be smaller than mesh.radius = {s.mesh.radius:g} um")
+    if s.initial.xi + s.initial.zeta > 1:
+        raise SceneError(f"initial.xi + initial.zeta: must be <= 1, got {s.initial.xi + s.initial.zeta:g}")
+    t = s.time
+    if not t.dt_min <= t.dt_initial:
+        raise SceneError(f"time.dt_initial: must be >= time.dt_min = {t.dt_min:g} s, got {t.dt_initial:g} s")
+    if not t.dt_min <= t.dt_max:
+        raise SceneError(f"time.dt_max: must be >= time.dt_min = {t.dt_min:g} s, got {t.dt_max:g} s")
+    if s.solver.species_min >= s.solver.species_max:
+        raise SceneError("solver.species_min: must be below solver.species_max")
+    if s.ligand.pattern == "file" and not s.ligand.pattern_file:
+        raise SceneError("ligand.pattern_file: required when ligand.pattern = 'file'")
+    for x in s.output.snapshot_times:
+        if not 0 <= x <= t.end:
+            raise SceneError(f"output.snapshot_times: {x:g} s lies outside [0, time.end = {t.end:g} s]")
+
+
+def _parse_override(text: str):
+    if "=" not in text:
+        raise SceneError(f"--set {text!r}: expected section.key=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if key.count(".") != 1:
+        raise SceneError(f"--set {key!r}: expected section.key (e.g. parameters.young_modulus)")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    sec, k = key.split(".")
+    return sec, k, value
+
+
+def load_scene(path, overrides=()) -> Scene:
+    """Read a scene TOML file, apply ``overrides`` ("section.key=value"), validate.
+
+    Raises
+    ------
+    SceneError
+        With one line naming the key and what is allowed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"{path}: no such scene file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: not valid TOML ({exc})") from None
+    for text in overrides:
+        sec, k, value = _parse_override(text)
+        data.setdefault(sec, {})
+        if not isinstance(data[sec], dict):
+            raise SceneError(f"--set {sec}.{k}: [{sec}] is not a table")
+        data[sec][k] = value
+    return scene_from_dict(data, source=str(path))
+
+
+def describe_defaults() -> str:
+    """A plain-text table of every key, its default (internal units) and its meaning."""
+    lines = []
+    for name, cls in SECTIONS.items():
+        lines.append(f"[{name}]  {cls.__doc__.split(':', 1)[1].strip() if ':' in cls.__doc__ else ''}")
+        for fld in dataclasses.fields(cls):
+            kind = fld.metadata["kind"]
+            unit = INTERNAL.get(kind, kind[5:] and INTERNAL.get(kind[5:], "")) if kind not in ("str", "int", "bool", "choice") else ""
+            d = fld.default
+            shown = "(from set)" if d is None else repr(d)
+            choices = f" one of {'|'.join(fld.metadata['choices'])}" if fld.metadata["choices"] else ""
+            lines.append(f"  {fld.name:28s} {shown:>14s} {unit:14s} {fld.metadata['doc']}{choices}")
+    return "\n".join(lines)
