@@ -259,7 +259,7 @@ class Scene:
             for fld in dataclasses.fields(cls):
                 v = getattr(sec, fld.name)
                 kind = fld.metadata["kind"]
-                if v is None and name == "parameters":
+                if v is None and units and name == "parameters":
                     v = {"well_compliance": sec.epsilon, "gradient_coefficient": sec.gamma}.get(fld.name)
                 if v is None:
                     continue

@@ -1,0 +1,24 @@
+# fipy_rafts: `make run` (default scene) and `make test` each set up .venv first.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+SCENE ?= reference
+
+.PHONY: run test setup clean
+
+$(BIN)/.installed: setup.cfg pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
+
+setup: $(BIN)/.installed
+
+run: $(BIN)/.installed
+	MPLBACKEND=Agg $(BIN)/fipy-rafts run $(SCENE)
+
+test: $(BIN)/.installed
+	MPLBACKEND=Agg OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
+
+clean:
+	rm -rf $(VENV) results

@@ -1,0 +1,129 @@
+"""The ``fipy-rafts`` command.
+
+    fipy-rafts run SCENE [--set section.key=value ...] [--output DIR] [--restart]
+    fipy-rafts analyze SCENE [--set ...] [--json] [--relation full|model]
+    fipy-rafts show-defaults
+    fipy-rafts scenes
+
+SCENE is a path to a TOML file or the name of a scene in the repository's
+``runs/`` folder (``reference`` means ``runs/reference.toml``).  Nothing else
+in the package imports this module.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from .scene import SceneError, describe_defaults, load_scene
+
+log = logging.getLogger("fipy_rafts")
+
+
+def runs_dir() -> Path:
+    return Path(__file__).resolve().parents[1] / "runs"
+
+
+def list_scenes() -> list[tuple[str, str]]:
+    """(name, first comment line) of each scene file in ``runs/``."""
+    out = []
+    d = runs_dir()
+    if d.is_dir():
+        for p in sorted(d.glob("*.toml")):
+            first = next((ln.lstrip("# ").strip() for ln in p.read_text().splitlines() if ln.startswith("#")), "")
+            out.append((p.stem, first))
+    return out
+
+
+def resolve_scene_path(text: str) -> Path:
+    p = Path(text)
+    if p.is_file():
+        return p
+    cand = runs_dir() / f"{text}.toml"
+    if cand.is_file():
+        return cand
+    names = ", ".join(n for n, _ in list_scenes()) or "none"
+    raise SceneError(f"{text}: no such scene file, and no scene of that name in runs/ (scenes: {names})")
+
+
+def _scenes_epilog() -> str:
+    lines = ["scenes in runs/:"]
+    for name, first in list_scenes():
+        lines.append(f"  {name:24s} {first}")
+    return "\n".join(lines)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fipy-rafts", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Chemo-mechanics of lipid rafts: Cahn-Hilliard GPCR/MRP species on a "
+                    "visco-hyperelastic membrane (FiPy).", epilog=_scenes_epilog())
+    p.add_argument("-v", "--verbose", action="store_true", help="debug output")
+    p.add_argument("-q", "--quiet", action="store_true", help="warnings only")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def scene_args(sp):
+        sp.add_argument("scene", help="scene TOML file or name of a scene in runs/")
+        sp.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override a scene value, e.g. --set parameters.young_modulus='13 MPa'")
+
+    r = sub.add_parser("run", help="run a scene, writing results and figures")
+    scene_args(r)
+    r.add_argument("--output", help="results folder (default: <output.directory>/<scene.name>)")
+    r.add_argument("--restart", action="store_true", help="resume from the run folder's checkpoint")
+    a = sub.add_parser("analyze", help="linear stability of the scene's rest state and of uniform states")
+    scene_args(a)
+    a.add_argument("--json", action="store_true", help="machine-readable output")
+    a.add_argument("--relation", choices=("full", "model"), default="full",
+                   help="full: with the grad K_r flux (as solved); model: MODEL.md section 6 relation")
+    sub.add_parser("show-defaults", help="every scene key with its default and meaning")
+    sub.add_parser("scenes", help="list the scenes in runs/")
+    return p
+
+
+def _setup_logging(args):
+    level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%H:%M:%S"))
+    root = logging.getLogger("fipy_rafts")
+    root.handlers[:] = [handler]
+    root.setLevel(level)
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    _setup_logging(args)
+    try:
+        if args.command == "show-defaults":
+            print(describe_defaults())
+            return 0
+        if args.command == "scenes":
+            print(_scenes_epilog())
+            return 0
+        scene = load_scene(resolve_scene_path(args.scene), args.overrides)
+        if args.command == "analyze":
+            from .stability import analyze_scene, format_report
+            result = analyze_scene(scene, morphotaxis=args.relation == "full")
+            print(json.dumps(result, indent=2) if args.json else format_report(result))
+            return 0
+        if args.command == "run":
+            from .simulation import run_scene
+            outdir = Path(args.output) if args.output else Path(scene.output.directory) / scene.scene.name
+            summary = run_scene(scene, outdir, restart=args.restart)
+            print(f"results in {outdir}")
+            for k, v in summary.items():
+                print(f"  {k}: {v:.6g}" if isinstance(v, float) else f"  {k}: {v}")
+            return 0
+    except SceneError as exc:
+        print(f"fipy-rafts: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fipy-rafts: interrupted", file=sys.stderr)
+        return 130
+    return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

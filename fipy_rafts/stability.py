@@ -1,0 +1,224 @@
+"""Linear stability of a uniform state: the dispersion relation behind ``fipy-rafts analyze``.
+
+Perturb a uniform state (ξ, ζ) by δn_j exp(s t + i k·x).  Linearised about
+the undeformed membrane, the mechanics gives the heterogeneous thickening
+δφ ≈ Σ_j w_j δn_j / (4 G̃) with G̃ = G + η s (Kelvin–Voigt; MODEL.md §2, §6),
+so with A_ij(s) = f″(n_i) δ_ij − w_i w_j / (4 G̃) the chemical potentials are
+δμ_i = Σ_j (A_ij + γ k² δ_ij) δn_j.  The flux ∇·(L_i ∇(K_r μ_i)) then gives
+
+    s δn = M(s, k) δn,
+    M_ij = −k² L_i [ K_r (A_ij(s) + γ k² δ_ij) + m · μ⁰_i K_r′ ]
+
+where K_r′ = ∂K_r/∂ξ = ∂K_r/∂ζ, μ⁰_i = f′(n_i) − w_i (φ⁰ − 1) is the base
+chemical potential with φ⁰ the homogeneous state of the base (outer pressure
+and W = Σ w_i (n_i − n_i⁰) included, :func:`wellmixed.homogeneous_stretch`), and m = 1
+keeps the remodelling ("morphotaxis") part of the flux (MODEL.md §6 states the
+relation without it: ``morphotaxis=False``).  Reactions (rates ~1e-3 s⁻¹) are
+left out: they are 10⁴–10⁷ times slower than the pattern-forming modes.
+
+The growth rate at wavenumber k is the largest real root s of
+s = λ_max(M(s, k)).  Without viscosity it is λ_max(M(0, k)).  With viscosity
+the coupling weakens as s grows, so for λ_max(M(0, k)) > 0 the root lies in
+(0, λ_max(M(0, k))] and is found by bisection (vectorised over k); a mode
+stable without viscosity stays stable with it.
+
+Mesh resolution: the fastest wavelength λ* = 2π/k* is compared with the
+scene's cell size h; fewer than :data:`MIN_CELLS_PER_WAVELENGTH` cells per
+wavelength means the pattern (and any result) is set by the mesh.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .kinetics import (double_well_curvature, double_well_derivative, remodelling_jacobian,
+                       remodelling_jacobian_derivative)
+from .viscosity import make_law
+from .wellmixed import homogeneous_stretch
+
+__all__ = ["growth_matrix", "growth_rate", "fastest_mode", "analyze_scene", "format_report",
+           "MIN_CELLS_PER_WAVELENGTH"]
+
+#: cells per fastest wavelength below which the analysis warns
+MIN_CELLS_PER_WAVELENGTH = 8.0
+
+
+def growth_matrix(physics, xi, zeta, k, *, xi0, zeta0, effective_shear=None, morphotaxis=True):
+    """M(s, k) for an array of wavenumbers ``k`` (shape (..., 2, 2)).
+
+    ``effective_shear`` is G̃ = G + η s (array broadcastable to ``k``); None means G.
+    """
+    k = np.asarray(k, dtype=float)
+    G = physics.shear_modulus
+    Gt = G if effective_shear is None else np.asarray(effective_shear, dtype=float)
+    w = np.array(physics.couplings)
+    if not physics.include_zeta:
+        w = np.array([w[0], 0.0])
+    n = np.array([xi, zeta])
+    L = np.array([physics.mobility_xi, physics.mobility_zeta])
+    if physics.mobility_law == "degenerate":
+        L = L * n * (1 - n)
+    eps, gam = physics.epsilon, physics.gamma
+    kr = remodelling_jacobian(xi, zeta, physics.density_ratio, xi0, zeta0)
+    dkr = remodelling_jacobian_derivative(xi, zeta, physics.density_ratio, xi0, zeta0)
+    W0 = w[0] * (xi - xi0) + w[1] * (zeta - zeta0)
+    phi0 = 1.0 / homogeneous_stretch(G, physics.outer_pressure, W0, kr)
+    mu0 = double_well_derivative(n, eps) - w * (phi0 - 1.0)
+    k2 = k[..., None, None] ** 2
+    Gt = np.broadcast_to(Gt, k.shape)[..., None, None]
+    A = np.diag(double_well_curvature(n, eps)) - np.outer(w, w) / (4 * Gt)
+    M = -k2 * L[:, None] * (kr * (A + gam * k2 * np.eye(2)) + (mu0[:, None] * dkr if morphotaxis else 0.0))
+    if not physics.include_zeta:
+        M[..., 1, :] = 0.0
+        M[..., :, 1] = 0.0
+        M[..., 1, 1] = -np.inf  # ζ frozen: no mode
+    return M
+
+
+def _lambda_max(M):
+    if np.isinf(M).any():
+        return np.real(M[..., 0, 0])
+    return np.max(np.real(np.linalg.eigvals(M)), axis=-1)
+
+
+def growth_rate(physics, xi, zeta, k, *, xi0, zeta0, viscosity=0.0, morphotaxis=True):
+    """Largest growth rate s(k) (1/s) of the uniform state (ξ, ζ); ``viscosity`` η in MPa·s."""
+    k = np.atleast_1d(np.asarray(k, dtype=float))
+    kw = dict(xi0=xi0, zeta0=zeta0, morphotaxis=morphotaxis)
+    s0 = _lambda_max(growth_matrix(physics, xi, zeta, k, **kw))
+    if viscosity <= 0 or np.max(viscosity * np.maximum(s0, 0)) < 1e-13 * physics.shear_modulus:
+        return s0
+    G = physics.shear_modulus
+    lo = np.zeros_like(s0)
+    hi = np.maximum(s0, 0.0)
+    unstable = s0 > 0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        f = mid - _lambda_max(growth_matrix(physics, xi, zeta, k, effective_shear=G + viscosity * mid, **kw))
+        lo = np.where(f < 0, mid, lo)
+        hi = np.where(f >= 0, mid, hi)
+        if np.all(hi - lo <= 1e-12 * np.maximum(hi, 1e-300)):
+            break
+    return np.where(unstable, 0.5 * (lo + hi), s0)
+
+
+def fastest_mode(physics, xi, zeta, *, xi0, zeta0, viscosity=0.0, morphotaxis=True, k_min=1e-3, k_max=1e6):
+    """(k*, s*) maximising s(k) over k in [k_min, k_max] (1/µm, 1/s).
+
+    A log-spaced grid, then a fine grid between the neighbours of the grid
+    maximum and a parabola through the best three points (in log k).
+    """
+    kw = dict(xi0=xi0, zeta0=zeta0, viscosity=viscosity, morphotaxis=morphotaxis)
+    k = np.logspace(math.log10(k_min), math.log10(k_max), 901)
+    for _ in range(2):
+        s = growth_rate(physics, xi, zeta, k, **kw)
+        i = int(np.argmax(s))
+        k = np.exp(np.linspace(math.log(k[max(i - 1, 0)]), math.log(k[min(i + 1, len(k) - 1)]), 201))
+    s = growth_rate(physics, xi, zeta, k, **kw)
+    i = int(np.clip(np.argmax(s), 1, len(k) - 2))
+    x = np.log(k[i - 1:i + 2])
+    y = s[i - 1:i + 2]
+    denom = (y[0] - 2 * y[1] + y[2])
+    lk = x[1] + 0.5 * (x[1] - x[0]) * (y[0] - y[2]) / denom if denom < 0 else x[1]
+    kstar = float(np.exp(lk))
+    return kstar, float(growth_rate(physics, xi, zeta, [kstar], **kw)[0])
+
+
+def analyze_scene(scene, xi_values=None, morphotaxis=True) -> dict:
+    """Stability of the scene's rest state and of uniform states over a range of ξ.
+
+    Returns a JSON-ready dict: per state, stable or not, fastest wavenumber,
+    wavelength, growth rate and time, cells per wavelength on the scene's mesh;
+    plus the mechanical relaxation time η/(4G) against the first time step,
+    and plain-language warnings.
+    """
+    P, ic = scene.parameters, scene.initial
+    law = make_law(scene.viscosity)
+    eta = law.reference
+    h = scene.mesh.cell_size
+    G = P.shear_modulus
+    if xi_values is None:
+        xi_values = np.round(np.linspace(0.0, 0.9, 19), 6)
+
+    def state(xi, morphotaxis=morphotaxis):
+        kstar, sstar = fastest_mode(P, xi, ic.zeta, xi0=ic.xi, zeta0=ic.zeta, viscosity=eta,
+                                    morphotaxis=morphotaxis)
+        unstable = sstar > 0
+        lam = 2 * math.pi / kstar if unstable else None
+        return {
+            "xi": float(xi), "zeta": float(ic.zeta), "stable": not unstable,
+            "fastest_wavenumber_per_um": kstar if unstable else None,
+            "fastest_wavelength_um": lam,
+            "growth_rate_per_s": sstar if unstable else None,
+            "growth_time_s": 1 / sstar if unstable else None,
+            "cells_per_wavelength": lam / h if unstable else None,
+            "resolved": (lam / h >= MIN_CELLS_PER_WAVELENGTH) if unstable else True,
+        }
+
+    rest = state(ic.xi)
+    rest_other = state(ic.xi, morphotaxis=not morphotaxis)
+    scan = [state(x) for x in xi_values]
+    relax = eta / (4 * G)
+    warnings = []
+    if not rest["stable"]:
+        warnings.append(f"the rest state (xi = {ic.xi:g}) is linearly unstable: patterns grow from t = 0 "
+                        f"(growth time {rest['growth_time_s']:.3g} s)")
+    bad = [s for s in [rest] + scan if not s["resolved"]]
+    if bad:
+        worst = min(bad, key=lambda s: s["cells_per_wavelength"])
+        warnings.append(
+            f"MESH CANNOT RESOLVE THE PATTERN: fastest wavelength {worst['fastest_wavelength_um']:.3g} um "
+            f"at xi = {worst['xi']:g} is {worst['cells_per_wavelength']:.3g} cells of {h:g} um "
+            f"(need >= {MIN_CELLS_PER_WAVELENGTH:g}); results would be set by the mesh")
+    unstable_xi = [s["xi"] for s in scan if not s["stable"]]
+    return {
+        "scene": scene.scene.name,
+        "parameter_set": P.set,
+        "young_modulus_MPa": P.young_modulus,
+        "couplings_MPa": list(P.couplings),
+        "viscosity_MPa_s": eta,
+        "cell_size_um": h,
+        "morphotaxis": morphotaxis,
+        "rest": rest,
+        "rest_other_relation": dict(rest_other, morphotaxis=not morphotaxis),
+        "scan": scan,
+        "unstable_xi_range": [min(unstable_xi), max(unstable_xi)] if unstable_xi else None,
+        "relaxation_time_s": relax,
+        "first_time_step_s": scene.time.dt_initial,
+        "relaxation_vs_step": relax / scene.time.dt_initial,
+        "warnings": warnings,
+    }
+
+
+def format_report(r: dict) -> str:
+    """Human-readable text of :func:`analyze_scene`'s result."""
+    out = [f"Stability of scene '{r['scene']}' (parameter set '{r['parameter_set']}', E = "
+           f"{r['young_modulus_MPa']:g} MPa, w = {r['couplings_MPa'][0]:.4g}, {r['couplings_MPa'][1]:.4g} MPa, "
+           f"eta = {r['viscosity_MPa_s']:.3g} MPa s, cell size {r['cell_size_um']:g} um)"]
+    rest = r["rest"]
+    if rest["stable"]:
+        out.append(f"  rest state xi = {rest['xi']:g}: STABLE")
+    else:
+        out.append(f"  rest state xi = {rest['xi']:g}: UNSTABLE, fastest wavelength "
+                   f"{rest['fastest_wavelength_um']:.4g} um, growth rate {rest['growth_rate_per_s']:.4g} /s")
+    o = r["rest_other_relation"]
+    label = "with" if o["morphotaxis"] else "without"
+    out.append(f"    (relation {label} the grad K_r flux: " + ("stable)" if o["stable"] else
+               f"unstable, wavelength {o['fastest_wavelength_um']:.4g} um, growth {o['growth_rate_per_s']:.4g} /s)"))
+    out.append("     xi   stable  wavelength[um]  growth[1/s]  growth time[s]  cells/wavelength")
+    for s in r["scan"]:
+        if s["stable"]:
+            out.append(f"  {s['xi']:5.2f}   yes")
+        else:
+            out.append(f"  {s['xi']:5.2f}   no   {s['fastest_wavelength_um']:14.4g}  {s['growth_rate_per_s']:11.4g}"
+                       f"  {s['growth_time_s']:14.4g}  {s['cells_per_wavelength']:16.4g}")
+    if r["unstable_xi_range"]:
+        out.append(f"  unstable for xi in [{r['unstable_xi_range'][0]:g}, {r['unstable_xi_range'][1]:g}] "
+                   "(scan points)")
+    out.append(f"  mechanical relaxation time eta/(4G) = {r['relaxation_time_s']:.3g} s vs first step "
+               f"{r['first_time_step_s']:.3g} s (ratio {r['relaxation_vs_step']:.3g})")
+    for w in r["warnings"]:
+        out.append(f"WARNING: {w}")
+    return "\n".join(out)

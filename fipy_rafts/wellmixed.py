@@ -1,0 +1,172 @@
+"""The well-mixed (0D) model: the spatially uniform limit of the full model.
+
+With uniform fractions, a uniform ligand source (ι ≡ 1) and u = 0 initially,
+every flux vanishes and the membrane stays homogeneous, F0 = λ I.  Then
+(MODEL.md §9)
+
+    ξ̇ = ξ (α(t) − δ_ξ − β_ξζ ζ),   α(t) = k_b (Q_L/Q) g(t)
+    ζ̇ = ζ (−δ_ζ + β_ζξ ξ)
+
+and, from ∇0·(K_r P0) = 0 with the follower traction T_R = p_o λ / J0 on the
+rim (J0 = λ², φ = 1/J0, D0 − (φ̇/φ) I = 3 (λ̇/λ) I = (3/2) (J̇0/J0) I):
+
+    G (J0 − J0⁻²) + W/J0 + 3 η J̇0/J0 = p_o / K_r,      W = Σ_i w_i (n_i − n_i⁰)
+
+with η = η(tr C), tr C = 2 J0 + J0⁻².  Without viscosity (or when the
+relaxation time η/(3G) is negligible) this is the algebraic balance solved by
+:func:`homogeneous_stretch`; otherwise an ODE in J0 with J0(0) = 1 (u = 0).
+
+The ODE system is integrated with scipy's ``Radau`` (stiff: the mechanical
+relaxation time ranges from 1e-10 s to > 100 s) at tight tolerances, with the
+kernel's breakpoints as integration boundaries.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time as _time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .kinetics import reaction_xi, reaction_zeta, remodelling_jacobian
+from .ligand import make_ligand
+from .viscosity import make_law
+
+log = logging.getLogger(__name__)
+
+__all__ = ["homogeneous_stretch", "homogeneous_residual", "creep_rate", "WellMixedResult",
+           "solve_well_mixed", "thickening_source"]
+
+
+def homogeneous_residual(J0, G, p_o, W=0.0, Kr=1.0):
+    """h(J0) = G (J0 − J0⁻²) + W/J0 − p_o/K_r (zero at the elastic homogeneous state)."""
+    return G * (J0 - J0 ** -2) + W / J0 - p_o / Kr
+
+
+def homogeneous_stretch(G, p_o, W=0.0, Kr=1.0) -> float:
+    """Root J0 of G (J0 − J0⁻²) + W/J0 = p_o/K_r (MODEL.md §9).
+
+    Multiplying by J0² gives the cubic G J0³ − (p_o/K_r) J0² + W J0 − G = 0.
+    Of its positive real roots the stable one (h′(J0) > 0) closest to the
+    rest state J0 = 1 is returned.  E = 5 MPa, p_o = 0.8 MPa, W = 0 gives
+    J0 ≈ 1.19, φ ≈ 0.84.
+    """
+    roots = np.roots([G, -p_o / Kr, W, -G])
+    real = roots[(np.abs(roots.imag) < 1e-12 * np.abs(roots)) & (roots.real > 0)].real
+    stable = [r for r in real if G * (1 + 2 * r ** -3) - W / r ** 2 > 0]
+    if not stable:
+        raise ValueError(f"no stable homogeneous state for G={G}, p_o={p_o}, W={W}, K_r={Kr}")
+    J = min(stable, key=lambda r: abs(r - 1.0))
+    # polish with Newton on h (roots() is accurate to ~1e-15 relative, this keeps it so)
+    for _ in range(3):
+        h = homogeneous_residual(J, G, p_o, W, Kr)
+        J -= h / (G * (1 + 2 * J ** -3) - W / J ** 2)
+    return float(J)
+
+
+def creep_rate(J0, G, p_o, W, Kr, eta):
+    """J̇0 of the homogeneous Kelvin–Voigt balance: J0 (p_o/K_r − G(J0 − J0⁻²) − W/J0) / (3η)."""
+    return J0 * (p_o / Kr - G * (J0 - J0 ** -2) - W / J0) / (3.0 * eta)
+
+
+def thickening_source(xi, zeta, physics, xi0, zeta0):
+    """W = w_ξ (ξ − ξ⁰) + w_ζ (ζ − ζ⁰) with the scene's effective couplings."""
+    w_xi, w_zeta = physics.couplings
+    return w_xi * (xi - xi0) + w_zeta * (zeta - zeta0)
+
+
+@dataclasses.dataclass
+class WellMixedResult:
+    """Time series of the 0D model (arrays over ``t``)."""
+    t: np.ndarray
+    xi: np.ndarray
+    zeta: np.ndarray
+    J0: np.ndarray
+    phi: np.ndarray
+    trC: np.ndarray
+    eta: np.ndarray
+    Kr: np.ndarray
+    alpha: np.ndarray
+    viscous: bool
+    wall_time: float
+
+    def columns(self) -> dict:
+        return {k: getattr(self, k) for k in ("t", "xi", "zeta", "J0", "phi", "trC", "eta", "Kr", "alpha")}
+
+
+def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=None) -> WellMixedResult:
+    """Integrate the 0D model of ``scene`` over [0, scene.time.end].
+
+    Parameters
+    ----------
+    scene : Scene
+    t_eval : array, optional
+        Output times (default: 1 s spacing, at most 20001 points).
+    mechanics : {"quasi-static", "viscous", None}
+        None follows ``scene.solver.mechanics`` ("auto": viscous unless the
+        relaxation time η/(3G) is below 1e-9 of the time span).
+    """
+    wall = _time.perf_counter()
+    P = scene.parameters
+    ic = scene.initial
+    G, p_o = P.shear_modulus, P.outer_pressure
+    law = make_law(scene.viscosity)
+    source = make_ligand(scene.ligand, P)
+    end = scene.time.end
+    if t_eval is None:
+        t_eval = np.linspace(0.0, end, int(min(end, 20000)) + 1)
+    t_eval = np.asarray(t_eval, dtype=float)
+    mode = mechanics or scene.solver.mechanics
+    if mode == "auto":
+        relax = law.reference / (3 * G)
+        mode = "viscous" if relax > 1e-9 * end else "quasi-static"
+        log.info("well-mixed: relaxation time %.3g s vs span %.3g s -> %s mechanics", relax, end, mode)
+    viscous = mode == "viscous"
+    if viscous and law.reference <= 0:
+        raise ValueError("viscous mechanics needs a positive viscosity")
+    zeta_on = P.include_zeta
+
+    def kr(xi, zeta):
+        return remodelling_jacobian(xi, zeta, P.density_ratio, ic.xi, ic.zeta)
+
+    def rhs(t, y):
+        xi, zeta = y[0], y[1]
+        a = source.amplitude(t)
+        dxi = reaction_xi(xi, zeta, a, P.decay_xi, P.inhibition_xi)
+        dzeta = reaction_zeta(xi, zeta, P.decay_zeta, P.activation_zeta) if zeta_on else 0.0
+        if not viscous:
+            return [dxi, dzeta]
+        J = y[2]
+        W = thickening_source(xi, zeta, P, ic.xi, ic.zeta)
+        eta = float(law.value(2 * J + J ** -2))
+        return [dxi, dzeta, creep_rate(J, G, p_o, W, kr(xi, zeta), eta)]
+
+    y0 = [ic.xi, ic.zeta] + ([1.0] if viscous else [])
+    # integrate piecewise between kernel breakpoints so the integrator never steps across a kink
+    cuts = sorted({0.0, end, *[b for b in source.kernel.breakpoints() if 0 < b < end]})
+    ts, ys = [], []
+    y = np.array(y0, dtype=float)
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        mask = (t_eval >= a) & ((t_eval < b) | ((b == end) & (t_eval <= b)))
+        sol = solve_ivp(rhs, (a, b), y, method="Radau", t_eval=t_eval[mask], rtol=rtol,
+                        atol=atol, dense_output=False)
+        if not sol.success:
+            raise RuntimeError(f"well-mixed integration failed at t in [{a}, {b}]: {sol.message}")
+        ts.append(sol.t)
+        ys.append(sol.y)
+        y = sol.y[:, -1] if sol.y.shape[1] and sol.t[-1] == b else \
+            solve_ivp(rhs, (a, b), y, method="Radau", rtol=rtol, atol=atol).y[:, -1]
+    t = np.concatenate(ts)
+    Y = np.concatenate(ys, axis=1)
+    xi, zeta = Y[0], Y[1]
+    Kr = kr(xi, zeta)
+    W = thickening_source(xi, zeta, P, ic.xi, ic.zeta)
+    if viscous:
+        J0 = Y[2]
+    else:
+        J0 = np.array([homogeneous_stretch(G, p_o, w, k) for w, k in zip(W, Kr)])
+    trC = 2 * J0 + J0 ** -2
+    return WellMixedResult(t=t, xi=xi, zeta=zeta, J0=J0, phi=1 / J0, trC=trC, eta=law.value(trC), Kr=Kr,
+                           alpha=source.amplitude(t), viscous=viscous,
+                           wall_time=_time.perf_counter() - wall)

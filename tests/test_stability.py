@@ -1,0 +1,82 @@
+"""Dispersion relation against hand-computed eigenvalues; literal flagged, consistent rest state."""
+import numpy as np
+import pytest
+
+from fipy_rafts.scene import scene_from_dict
+from fipy_rafts.stability import analyze_scene, growth_rate
+
+
+def hand_matrix(E, w, eps, gam, L, n, k, kr=1.0):
+    G = E / 3
+    fpp = (1 - 6 * n + 6 * n ** 2) / (2 * eps)
+    A = np.diag(fpp) - np.outer(w, w) / (4 * G)
+    return -k ** 2 * L * kr * (A + gam * k ** 2 * np.eye(2))
+
+
+@pytest.mark.parametrize("E, xi, k", [(5.0, 0.1, 1.0), (5.0, 0.4, 6.0), (13.0, 0.3, 3.0)])
+def test_model_relation_matches_hand_eigenvalues(E, xi, k):
+    # MODEL.md §6 relation (no grad K_r flux), no viscosity, K_r = 1 (density ratio 1)
+    s = scene_from_dict({"parameters": {"young_modulus": E, "coupling_scaling": "fixed", "density_ratio": 1.0}})
+    M = hand_matrix(E, np.array([5.25, 2.25]), 0.05, 0.1, 70.0, np.array([xi, 0.01]), k)
+    ref = np.max(np.linalg.eigvals(M).real)
+    got = growth_rate(s.parameters, xi, 0.01, [k], xi0=0.1, zeta0=0.01, morphotaxis=False)[0]
+    assert got == pytest.approx(ref, rel=1e-12)
+
+
+def test_full_relation_hand_value_with_remodelling_flux():
+    # second parameter set: E = 5 MPa, p_o = 0, with K_r(xi, zeta) and the grad K_r flux
+    s = scene_from_dict({"parameters": {"outer_pressure": 0.0}})
+    P = s.parameters
+    xi, zeta, k = 0.3, 0.01, 2.0
+    r1 = 0.35
+    kr = (1 + r1 * 0.11) / (1 + r1 * (xi + zeta))
+    dkr = -r1 * (1 + r1 * 0.11) / (1 + r1 * (xi + zeta)) ** 2
+    G = 5 / 3
+    W = 5.25 * (xi - 0.1)
+    # homogeneous J0 with p_o = 0: G (J^3 - 1) + W J = 0
+    J = np.real([r for r in np.roots([G, 0, W, -G]) if abs(r.imag) < 1e-12 and r.real > 0][0])
+    n = np.array([xi, zeta])
+    w = np.array([5.25, 2.25])
+    mu0 = n * (1 - n) * (1 - 2 * n) / 0.1 - w * (1 / J - 1)
+    A = np.diag((1 - 6 * n + 6 * n ** 2) / 0.1) - np.outer(w, w) / (4 * G)
+    M = -k ** 2 * 70.0 * (kr * (A + 0.1 * k ** 2 * np.eye(2)) + mu0[:, None] * dkr)
+    ref = np.max(np.linalg.eigvals(M).real)
+    got = growth_rate(P, xi, zeta, [k], xi0=0.1, zeta0=0.01)[0]
+    assert got == pytest.approx(ref, rel=1e-10)
+
+
+def test_viscosity_slows_growth_consistently():
+    s = scene_from_dict({})
+    P = s.parameters
+    k = 6.0
+    s_el = growth_rate(P, 0.4, 0.01, [k], xi0=0.1, zeta0=0.01)[0]
+    eta = 1.0  # MPa s: eta s >> G
+    s_v = growth_rate(P, 0.4, 0.01, [k], xi0=0.1, zeta0=0.01, viscosity=eta)[0]
+    assert 0 < s_v < s_el
+    # self-consistency: s_v is the elastic rate with G -> G + eta s_v
+    from fipy_rafts.stability import _lambda_max, growth_matrix
+    M = growth_matrix(P, 0.4, 0.01, np.array([k]), xi0=0.1, zeta0=0.01, effective_shear=P.shear_modulus + eta * s_v)
+    assert _lambda_max(M)[0] == pytest.approx(s_v, rel=1e-9)
+
+
+def test_consistent_rest_state_stable_by_model_relation_and_literal_flagged():
+    cons = analyze_scene(scene_from_dict({}), xi_values=[0.1, 0.5], morphotaxis=False)
+    assert cons["rest"]["stable"]
+    assert not cons["scan"][1]["stable"]
+    assert 0.8 < cons["scan"][1]["fastest_wavelength_um"] < 1.3  # MODEL.md §6: ~1 um
+    lit = analyze_scene(scene_from_dict({"parameters": {"set": "literal"}}), xi_values=[0.1])
+    assert not lit["rest"]["stable"]
+    assert not lit["rest"]["resolved"]
+    assert any("MESH CANNOT RESOLVE" in w for w in lit["warnings"])
+    assert lit["rest"]["fastest_wavelength_um"] < 0.01
+
+
+def test_full_relation_rest_state_finding():
+    # With the grad K_r flux and the outer pressure's thinning in mu0, the paper's table
+    # (couplings at E = 5 MPa) makes the rest state long-wave unstable; weaker coupling
+    # (table values at E = 7 MPa) restores stability. Stored reference numbers.
+    base = analyze_scene(scene_from_dict({}), xi_values=[0.1])
+    assert not base["rest"]["stable"]
+    assert base["rest"]["growth_rate_per_s"] == pytest.approx(49.51, rel=2e-3)
+    weak = analyze_scene(scene_from_dict({"parameters": {"coupling_reference_modulus": "7 MPa"}}), xi_values=[0.1])
+    assert weak["rest"]["stable"]
