@@ -109,9 +109,14 @@ def main(argv=None) -> int:
             print(json.dumps(result, indent=2) if args.json else format_report(result))
             return 0
         if args.command == "run":
-            from .simulation import run_scene
+            from .simulation import RunStopped, run_scene
             outdir = Path(args.output) if args.output else Path(scene.output.directory) / scene.scene.name
-            summary = run_scene(scene, outdir, restart=args.restart)
+            try:
+                summary = run_scene(scene, outdir, restart=args.restart)
+            except RunStopped as exc:
+                print(f"fipy-rafts: run stopped: {exc}\n  last good state and diagnosis in {outdir}",
+                      file=sys.stderr)
+                return 3
             print(f"results in {outdir}")
             for k, v in summary.items():
                 print(f"  {k}: {v:.6g}" if isinstance(v, float) else f"  {k}: {v}")

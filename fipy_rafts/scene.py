@@ -190,8 +190,9 @@ class SolverConfig:
                                     lambda n: None if n >= 1 else "must be >= 1")
     linear_solver: str = _f("lu", "choice", "linear solver (Krylov options are checked against LU)",
                             choices=("lu", "gmres"))
-    mechanics: str = _f("auto", "choice", "auto drops the viscous term when eta/(4G) << dt",
-                        choices=("auto", "quasi-static", "viscous"))
+    mechanics: str = _f("auto", "choice", "auto drops the viscous term when eta/(4G) << dt; "
+                        "local-linear replaces the mechanics by phi = 1 + W/(4G)",
+                        choices=("auto", "quasi-static", "viscous", "local-linear"))
     species_min: float = _f(-0.5, "", "stop when a species falls below this")
     species_max: float = _f(1.5, "", "stop when a species rises above this")
 

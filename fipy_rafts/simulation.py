@@ -1,79 +1,391 @@
 """Running a scene: the lifecycle initialise → step → observe → write.
 
 :func:`run_scene` dispatches on ``scene.scene.model``: ``"well-mixed"`` runs
-the 0D model (:mod:`fipy_rafts.wellmixed`); the spatial models run the
-staggered stepper.  Every run folder gets the resolved scene
-(``scene.toml``, every value with its unit), ``provenance.json``, the time
-series ``timeseries.csv`` and figures.
+the 0D model (:mod:`fipy_rafts.wellmixed`); ``"full"``, ``"species"`` and
+``"mechanics"`` build a :class:`Simulation` around the staggered stepper
+(:mod:`fipy_rafts.stepper`).  Every run folder (:class:`output.RunDirectory`)
+gets the resolved scene, provenance, ``timeseries.csv`` (same columns for
+every model), snapshots, a checkpoint and figures.
 """
 from __future__ import annotations
 
-import csv
-import io
 import logging
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .observables import TIME_SERIES_COLUMNS, TimeSeriesSummary, snapshot_observables
+from .output import (CheckpointError, RunDirectory, TimeSeriesWriter, read_checkpoint, read_timeseries,
+                     write_checkpoint, write_snapshot)
+
 log = logging.getLogger(__name__)
 
-__all__ = ["run_scene", "well_mixed_rows"]
+__all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS"]
+
+#: extra time-series columns of spatial runs (solver statistics)
+STEP_COLUMNS = ("sweeps", "mechanics_iterations", "rejected", "error_estimate", "wall_time")
+#: scene keys that may change between a run and its restart
+RESTART_MAY_CHANGE = ("time.end", "output.snapshot_times", "output.figures", "output.vtu",
+                      "output.checkpoint_interval", "output.log_interval", "output.directory")
 
 
-def well_mixed_rows(result, scene) -> tuple[list[str], np.ndarray]:
-    """Time-series columns of a well-mixed result, named as in full runs."""
-    from .observables import raft_selector
+class RunStopped(RuntimeError):
+    """The run stopped early; the message is the diagnosis, the last good state is saved."""
 
+
+def _viscosity_terms(scene):
+    v = scene.viscosity
+    tau = v.tau if v.law == "strain-sensitive" else 0.0
+    return v.eta0, tau
+
+
+def _summary(series, scene) -> dict:
+    s = TimeSeriesSummary.from_series(series, scene.observables.lifespan_threshold).to_dict()
+    return {k: v for k, v in s.items() if not isinstance(v, (list, tuple))}
+
+
+# ------------------------------------------------------------------ well-mixed
+def _run_well_mixed(scene, run: RunDirectory) -> dict:
+    from .wellmixed import solve_well_mixed
+
+    result = solve_well_mixed(scene)
+    eta0, tau = _viscosity_terms(scene)
     obs = scene.observables
-    f = raft_selector(result.phi, obs.raft_threshold, obs.raft_sharpness)
-    eta0 = scene.viscosity.eta0
-    tau = scene.viscosity.tau if scene.viscosity.law == "strain-sensitive" else 0.0
-    cols = {
-        "t": result.t, "dt": np.gradient(result.t) if len(result.t) > 1 else result.t * 0,
-        "mean_xi": result.xi, "min_xi": result.xi, "max_xi": result.xi,
-        "mean_zeta": result.zeta, "min_zeta": result.zeta, "max_zeta": result.zeta,
-        "mean_phi": result.phi, "max_phi": result.phi, "mean_J0": result.J0,
-        "phi_Lo": f / 2.0, "phi_Ld": 1 - f / 2.0,
-        "raft_viscosity_ratio": result.Kr * (1 + tau * (result.trC - 3)) * eta0 / eta0 if eta0 > 0 else result.Kr,
-        "mean_alpha": result.alpha,
-    }
-    names = list(cols)
-    return names, np.column_stack([cols[n] for n in names])
+    area = np.array([math.pi * scene.mesh.radius ** 2])
+    writer = TimeSeriesWriter(run.timeseries_path, TIME_SERIES_COLUMNS)
+    dts = np.diff(result.t, prepend=0.0)
+    for i in range(len(result.t)):
+        row = snapshot_observables(area, result.xi[i], result.zeta[i], result.phi[i], result.trC[i],
+                                   result.Kr[i], eta0=eta0, tau=tau, raft_threshold=obs.raft_threshold,
+                                   raft_sharpness=obs.raft_sharpness)
+        row.update(t=result.t[i], dt=dts[i])
+        writer.write(row)
+    writer.close()
+    return {"viscous_mechanics": result.viscous}
 
 
-def _atomic_text(path: Path, text: str):
-    from .output import atomic_write_text
-    atomic_write_text(path, text)
+# ------------------------------------------------------------------ spatial
+class Simulation:
+    """A spatial run with a fixed lifecycle: ``initialise()``, then ``step()`` until
+    ``done``, each accepted step followed by ``observe()`` and ``write()``; ``finish()``.
+
+    Parameters
+    ----------
+    scene : Scene
+    run : RunDirectory or None
+        None: nothing is written (tests, benchmarks).
+    mesh : MembraneMesh, optional
+    """
+
+    def __init__(self, scene, run: RunDirectory | None = None, mesh=None):
+        self.scene = scene
+        self.run = run
+        self.mesh = mesh
+        self.stepper = None
+        self.controller = None
+        self.t_wall0 = time.perf_counter()
+        self.timing = {"species+mechanics": 0.0, "observe": 0.0, "write": 0.0}
+        self.accepted = 0
+        self.rejected = 0
+        self.rejected_since_last = 0
+        self.sweeps_total = 0
+        self.last_row = None
+
+    # ---------------------------------------------------------- initialise
+    def initialise(self, restart: bool = False):
+        from .ligand import make_ligand
+        from .mesh import build_mesh
+        from .species import SpeciesSolver
+        from .stepper import StaggeredStepper, StepController
+        from .viscosity import make_law
+
+        sc = self.scene
+        P = sc.parameters
+        if self.mesh is None:
+            self.mesh = build_mesh(sc.mesh_spec())
+        mesh = self.mesh
+        log.info("mesh: %d cells (cell size %.3g um)", mesh.n_cells, sc.mesh.cell_size)
+        self.law = make_law(sc.viscosity)
+        self.ligand = make_ligand(sc.ligand, P, mesh.cell_centers, mesh.cell_areas, sc.mesh.radius,
+                                  sc.mesh.shape)
+        self.species = SpeciesSolver(mesh, P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
+                                     include_zeta=P.include_zeta, linear_solver=sc.solver.linear_solver)
+        if sc.initial.noise > 0:
+            rng = np.random.Generator(np.random.PCG64(sc.initial.noise_seed))
+            xi = sc.initial.xi + sc.initial.noise * (2 * rng.random(mesh.n_cells) - 1)
+            st = self.species.state()
+            st["xi"] = xi
+            if "xi_old" in st:
+                st["xi_old"] = xi.copy()
+            self.species.set_state(st)
+        mode = sc.solver.mechanics
+        mechanics = None
+        if sc.scene.model == "species":
+            mode = "none"
+            log.info("species-only scene: no mechanics (phi = 1)")
+        elif mode != "local-linear":
+            from .mechanics import MechanicsSolver
+            mechanics = MechanicsSolver(mesh, P.shear_modulus, P.outer_pressure, self.law,
+                                        radius=sc.mesh.radius, tolerance=sc.solver.newton_tolerance,
+                                        max_iterations=sc.solver.newton_max_iterations)
+        else:
+            log.info("local-linear mechanics: phi = 1 + W/(4G), no mechanics solve")
+        if not P.include_zeta:
+            log.info("include_zeta = false: zeta frozen at %g, not solved", sc.initial.zeta)
+        if self.law.strain_dependent:
+            log.info("strain-sensitive viscosity: eta(tr C) evaluated every step")
+        self.stepper = StaggeredStepper(
+            self.species, mechanics, self.ligand, n_cells=mesh.n_cells, shear_modulus=P.shear_modulus,
+            viscosity_reference=self.law.reference, mechanics_mode=mode, coupling=sc.solver.coupling,
+            coupling_tolerance=sc.solver.coupling_tolerance, max_sweeps=sc.solver.max_sweeps)
+        T = sc.time
+        self.controller = StepController(T.tolerance, T.dt_min, T.dt_max, adaptive=T.adaptive)
+        self.dt = T.dt_initial
+        self.dt_prev = None
+        self.y_prev = None
+        self.snapshot_times = sorted(set(T_ for T_ in sc.output.snapshot_times) | {T.end})
+        self.next_snapshot = 0
+        self.next_checkpoint = sc.output.checkpoint_interval
+        self.scene_text = sc.to_toml()
+        columns = TIME_SERIES_COLUMNS + STEP_COLUMNS
+        if restart:
+            self._restore()
+            self.writer = TimeSeriesWriter(self.run.timeseries_path, columns, restart_time=self.stepper.t) \
+                if self.run else None
+        else:
+            self.writer = TimeSeriesWriter(self.run.timeseries_path, columns) if self.run else None
+            self.observe(0.0, None)
+            self.write()
+            while self.next_snapshot < len(self.snapshot_times) and self.snapshot_times[self.next_snapshot] <= 0:
+                self._snapshot()
+                self.next_snapshot += 1
+        self._last_log = time.perf_counter()
+
+    def _restore(self):
+        try:
+            ck = read_checkpoint(self.run.checkpoint_path, self.scene_text)
+        except CheckpointError as exc:
+            raise RunStopped(str(exc)) from None
+        state = dict(ck)
+        species_state = {k[8:]: v for k, v in state.items() if k.startswith("species_")}
+        self.species.set_state(species_state)
+        self.stepper.set_state({k[8:]: v for k, v in state.items() if k.startswith("stepper_")})
+        m = ck.metadata
+        self.dt = m["dt"]
+        self.dt_prev = m["dt_prev"]
+        self.y_prev = state.get("y_prev")
+        self.accepted, self.rejected = m["accepted"], m["rejected"]
+        self.next_snapshot = int(np.searchsorted(self.snapshot_times, self.stepper.t, side="right"))
+        self.next_checkpoint = self.stepper.t + self.scene.output.checkpoint_interval
+        log.info("restarted from t = %.6g s (%d steps)", self.stepper.t, self.accepted)
+
+    def checkpoint(self):
+        if self.run is None:
+            return
+        state = {f"species_{k}": np.asarray(v) for k, v in self.species.state().items()}
+        state.update({f"stepper_{k}": np.asarray(v) for k, v in self.stepper.get_state().items()})
+        if self.y_prev is not None:
+            state["y_prev"] = self.y_prev
+        meta = {"dt": self.dt, "dt_prev": self.dt_prev, "accepted": self.accepted, "rejected": self.rejected}
+        write_checkpoint(self.run.checkpoint_path, state, scene_toml_text=self.scene_text, metadata=meta,
+                         ignore=RESTART_MAY_CHANGE)
+
+    # ---------------------------------------------------------- step
+    @property
+    def t(self) -> float:
+        return self.stepper.t
+
+    @property
+    def done(self) -> bool:
+        return self.t >= self.scene.time.end * (1 - 1e-12)
+
+    def step(self):
+        """Take one accepted step (retrying rejected ones); raises RunStopped on failure."""
+        from .stepper import StepFailure
+
+        T = self.scene.time
+        ctl = self.controller
+        target = self.snapshot_times[self.next_snapshot] if self.next_snapshot < len(self.snapshot_times) else T.end
+        while True:
+            dt = min(self.dt, T.end - self.t, max(target - self.t, 0.0) or self.dt)
+            if target - self.t < 1.01 * dt:
+                dt = target - self.t
+            y_n = self.stepper.state_vector()
+            t0 = time.perf_counter()
+            try:
+                info = self.stepper.solve_step(dt)
+            except StepFailure as exc:
+                self.timing["species+mechanics"] += time.perf_counter() - t0
+                self.stepper.reject()
+                self.rejected += 1
+                self.rejected_since_last += 1
+                log.warning("step t = %.6g s, dt = %.3g s failed (%s block): %s", self.t, dt, exc.block, exc)
+                self.dt = dt / 4
+                if self.dt < T.dt_min:
+                    self._stop(f"time step fell below dt_min = {T.dt_min:g} s at t = {self.t:.6g} s after "
+                               f"a failed step in the {exc.block} block: {exc}")
+                continue
+            self.timing["species+mechanics"] += time.perf_counter() - t0
+            y_new = self.stepper.trial_vector()
+            if not np.all(np.isfinite(y_new)):
+                self.stepper.reject()
+                self.dt = dt / 4
+                if self.dt < T.dt_min:
+                    self._stop(f"non-finite values at t = {self.t:.6g} s with dt at its minimum")
+                continue
+            err = ctl.error(y_new, y_n, self.y_prev, dt, self.dt_prev) if ctl.adaptive else 0.0
+            if ctl.adaptive and err > 1.0 and dt > T.dt_min * (1 + 1e-9):
+                self.stepper.reject()
+                self.rejected += 1
+                self.rejected_since_last += 1
+                self.dt = max(ctl.next_dt(dt, err), T.dt_min)
+                continue
+            self.stepper.accept(dt)
+            self.accepted += 1
+            self.sweeps_total += info.sweeps
+            self.y_prev = y_n
+            self.dt_prev = dt
+            if ctl.adaptive:
+                self.dt = ctl.next_dt(dt, err)
+            self.last_info = info
+            self.last_err = err
+            break
+        self._check_ranges()
+        return info
+
+    def _check_ranges(self):
+        lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
+        f = self.species.fields()
+        for name in ("xi", "zeta"):
+            a = f[name]
+            if a.min() < lo or a.max() > hi:
+                self._stop(f"{name} left the allowed range [{lo:g}, {hi:g}] at t = {self.t:.6g} s "
+                           f"(min {a.min():.4g}, max {a.max():.4g}); set solver.species_min/max to allow it")
+
+    def _stop(self, message):
+        log.error(message)
+        if self.run is not None:
+            self.checkpoint()
+            self.run.finish(time.perf_counter() - self.t_wall0, "stopped", message)
+        raise RunStopped(message)
+
+    # ---------------------------------------------------------- observe / write
+    def fields(self) -> dict:
+        f = dict(self.species.fields())
+        f.update(self.stepper.mechanics_fields())
+        f["Kr"] = np.asarray(self.species.kr())
+        f["eta"] = np.asarray(self.law.value(f["trC"]))
+        f["alpha"] = np.broadcast_to(np.asarray(self.ligand.alpha(self.t), dtype=float), f["xi"].shape).copy()
+        return f
+
+    def observe(self, dt, info):
+        t0 = time.perf_counter()
+        f = self.fields()
+        eta0, tau = _viscosity_terms(self.scene)
+        obs = self.scene.observables
+        try:
+            fe = self.species.diagnostics(f["phi"]).get("free_energy_total")
+        except AttributeError:
+            fe = None
+        row = snapshot_observables(self.mesh.cell_areas, f["xi"], f["zeta"], f["phi"], f["trC"], f["Kr"],
+                                   eta0=eta0, tau=tau, raft_threshold=obs.raft_threshold,
+                                   raft_sharpness=obs.raft_sharpness, free_energy=fe)
+        row.update(t=self.t, dt=dt, sweeps=info.sweeps if info else 0,
+                   mechanics_iterations=info.mechanics_iterations if info else 0,
+                   rejected=self.rejected_since_last, error_estimate=getattr(self, "last_err", 0.0),
+                   wall_time=time.perf_counter() - self.t_wall0)
+        self.rejected_since_last = 0
+        self.last_row = row
+        self.timing["observe"] += time.perf_counter() - t0
+        return row
+
+    def write(self):
+        t0 = time.perf_counter()
+        if self.writer is not None:
+            self.writer.write(self.last_row)
+        if self.next_snapshot < len(self.snapshot_times) and self.t >= self.snapshot_times[self.next_snapshot] - 1e-9:
+            self._snapshot()
+            self.next_snapshot += 1
+        if self.t >= self.next_checkpoint or self.done:
+            self.checkpoint()
+            self.next_checkpoint = self.t + self.scene.output.checkpoint_interval
+        now = time.perf_counter()
+        if now - self._last_log >= self.scene.output.log_interval or self.done:
+            r = self.last_row
+            log.info("t = %.6g s (%5.1f%%)  dt = %.3g s  steps %d (+%d rejected)  sweeps %s  max xi %.3f  "
+                     "max phi %.3f  wall %.1f s", self.t, 100 * self.t / self.scene.time.end, r["dt"],
+                     self.accepted, self.rejected, r["sweeps"], r["xi_max"], r["phi_max"], now - self.t_wall0)
+            self._last_log = now
+        self.timing["write"] += time.perf_counter() - t0
+
+    def _snapshot(self):
+        if self.run is None:
+            return
+        f = self.fields()
+        stem = self.run.snapshot_stem(self.t)
+        write_snapshot(stem, self.mesh, self.t, f, vtu=self.scene.output.vtu)
+        if self.scene.output.figures:
+            from .plots import plot_fields
+            plot_fields(self.mesh, {"xi": f["xi"], "phi": f["phi"], "eta": f["eta"]},
+                        self.run.figures_dir / f"fields_{stem.name}.png", title=f"t = {self.t:.6g} s",
+                        units={"xi": "", "phi": "", "eta": "MPa s"})
+
+    # ---------------------------------------------------------- whole run
+    def evolve(self):
+        while not self.done:
+            info = self.step()
+            self.observe(self.dt_prev, info)
+            self.write()
+
+    def finish(self) -> dict:
+        wall = time.perf_counter() - self.t_wall0
+        summary = {"model": self.scene.scene.model, "cells": self.mesh.n_cells, "steps": self.accepted,
+                   "rejected": self.rejected,
+                   "sweeps_per_step": self.sweeps_total / max(self.accepted, 1), "wall_time_s": wall}
+        summary.update({f"time_{k}_s": v for k, v in self.timing.items()})
+        if self.run is not None:
+            self.writer.close()
+            series = read_timeseries(self.run.timeseries_path)
+            summary.update(_summary(series, self.scene))
+            if self.scene.output.figures:
+                from .plots import plot_timeseries
+                plot_timeseries(self.run.timeseries_path, self.run.figures_dir / "timeseries.png",
+                                title=self.scene.scene.name)
+            self.run.finish(wall, "completed", "", summary=summary)
+        return summary
 
 
 def run_scene(scene, outdir, restart: bool = False) -> dict:
     """Run ``scene`` and write its results into ``outdir``; returns a summary dict."""
-    outdir = Path(outdir)
     wall = time.perf_counter()
+    outdir = Path(outdir)
+    if restart and not (outdir / "checkpoint.npz").is_file():
+        raise RunStopped(f"{outdir}: no checkpoint to restart from")
+    run = RunDirectory(outdir)
     model = scene.scene.model
     if model == "well-mixed":
-        from .output import RunDirectory
-        from .wellmixed import solve_well_mixed
-
-        run = RunDirectory(outdir)
         run.write_provenance(scene.to_toml(), mesh_quality={}, extra={"model": model})
-        result = solve_well_mixed(scene)
-        names, data = well_mixed_rows(result, scene)
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(names)
-        w.writerows(data.tolist())
-        _atomic_text(outdir / "timeseries.csv", buf.getvalue())
+        extra = _run_well_mixed(scene, run)
+        series = read_timeseries(run.timeseries_path)
+        summary = {"model": model, **extra, **_summary(series, scene)}
         if scene.output.figures:
             from .plots import plot_timeseries
-            plot_timeseries(outdir / "timeseries.csv", outdir / "timeseries.png")
-        i = int(np.argmax(result.xi))
-        summary = {"model": model, "activation_time_s": float(result.t[i]), "max_xi": float(result.xi[i]),
-                   "max_phi": float(result.phi.max()), "min_phi": float(result.phi.min()),
-                   "wall_time_s": time.perf_counter() - wall}
-        run.finish(time.perf_counter() - wall, "completed", "")
-        log.info("well-mixed run done in %.2f s", summary["wall_time_s"])
+            plot_timeseries(run.timeseries_path, run.figures_dir / "timeseries.png", title=scene.scene.name)
+        summary["wall_time_s"] = time.perf_counter() - wall
+        run.finish(summary["wall_time_s"], "completed", "", summary=summary)
         return summary
-    from .stepper import run_spatial
-    return run_spatial(scene, outdir, restart=restart)
+    sim = Simulation(scene, run)
+    from .mesh import build_mesh
+    sim.mesh = build_mesh(scene.mesh_spec())
+    run.write_provenance(scene.to_toml(), mesh_quality=sim.mesh.quality(),
+                         extra={"model": model, "solver": scene.scene.solver}, restart=restart)
+    try:
+        sim.initialise(restart=restart)
+        sim.evolve()
+    except KeyboardInterrupt:
+        sim.checkpoint()
+        run.finish(time.perf_counter() - wall, "interrupted", "Ctrl-C; resume with --restart")
+        raise
+    return sim.finish()

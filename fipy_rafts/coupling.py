@@ -1,0 +1,88 @@
+"""Fixed-point acceleration for the staggered coupling (one concept: x = H(x)).
+
+Each time step of the staggered solver is a fixed-point problem on the
+interface field x (the thickness stretch φ at the cells): H(x) solves the
+species with φ = x, then the mechanics with the new W and K_r, and returns
+the new φ.  The residual is r = H(x) − x.
+
+``gauss-seidel``
+    x ← H(x).
+``aitken``
+    x ← x + ω_k r_k with Aitken's dynamic relaxation
+    ω_k = −ω_{k−1} r_{k−1}·(r_k − r_{k−1}) / |r_k − r_{k−1}|², ω_0 = ``omega0``.
+``anderson``
+    Anderson mixing / IQN-ILS (Degroote et al. 2009; preCICE): with the
+    differences ΔR = [r_{i+1} − r_i], ΔH = [H_{i+1} − H_i] of the last m sweeps,
+    γ = argmin |r_k − ΔR γ|₂ (least squares), x ← H(x_k) − ΔH γ.
+    History is kept within one time step only.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["GaussSeidel", "Aitken", "Anderson", "make_accelerator"]
+
+
+class GaussSeidel:
+    name = "gauss-seidel"
+
+    def reset(self):
+        pass
+
+    def update(self, x, hx):
+        return hx.copy()
+
+
+class Aitken:
+    name = "aitken"
+
+    def __init__(self, omega0=0.5, omega_max=1.0):
+        self.omega0 = omega0
+        self.omega_max = omega_max
+        self.reset()
+
+    def reset(self):
+        self.omega = self.omega0
+        self.r_prev = None
+
+    def update(self, x, hx):
+        r = hx - x
+        if self.r_prev is not None:
+            d = r - self.r_prev
+            dd = float(d @ d)
+            if dd > 0:
+                self.omega = float(np.clip(-self.omega * float(self.r_prev @ d) / dd, -self.omega_max,
+                                           self.omega_max))
+        self.r_prev = r
+        return x + self.omega * r
+
+
+class Anderson:
+    name = "anderson"
+
+    def __init__(self, depth=6, first_relaxation=1.0):
+        self.depth = depth
+        self.first_relaxation = first_relaxation
+        self.reset()
+
+    def reset(self):
+        self.R = []
+        self.H = []
+
+    def update(self, x, hx):
+        r = hx - x
+        self.R.append(r)
+        self.H.append(hx.copy())
+        if len(self.R) > self.depth + 1:
+            self.R.pop(0)
+            self.H.pop(0)
+        if len(self.R) == 1:
+            return x + self.first_relaxation * r
+        dR = np.column_stack([self.R[i + 1] - self.R[i] for i in range(len(self.R) - 1)])
+        dH = np.column_stack([self.H[i + 1] - self.H[i] for i in range(len(self.H) - 1)])
+        gamma, *_ = np.linalg.lstsq(dR, r, rcond=1e-12)
+        return hx - dH @ gamma
+
+
+def make_accelerator(name: str):
+    return {"gauss-seidel": GaussSeidel, "aitken": Aitken, "anderson": Anderson}[name]()
