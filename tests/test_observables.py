@@ -1,0 +1,191 @@
+"""Observables (MODEL.md §7) on analytic fields, and the time-series summaries."""
+import math
+
+import numpy as np
+import pytest
+
+from fipy_rafts.kinetics import double_well_derivative, double_well_energy
+from fipy_rafts.mesh import MeshSpec, build_mesh
+from fipy_rafts.observables import (SNAPSHOT_COLUMNS, TIME_SERIES_COLUMNS, TimeSeriesSummary, free_energy,
+                                    intervals_above, peak_time, raft_selector, snapshot_observables,
+                                    time_above)
+
+PHI_BAR, CHI = 1.1, 50.0
+ETA0, TAU = 1e-4, 17.35
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return build_mesh(MeshSpec(cell_size=0.5))
+
+
+@pytest.fixture(scope="module")
+def fine_mesh():
+    return build_mesh(MeshSpec(cell_size=0.25))
+
+
+def observe(mesh, phi, trC=3.0, Kr=1.0, xi=0.1, zeta=0.01, tau=TAU, **kw):
+    return snapshot_observables(mesh.cell_areas, xi, zeta, phi, trC, Kr, eta0=ETA0, tau=tau,
+                                raft_threshold=PHI_BAR, raft_sharpness=CHI, **kw)
+
+
+# ------------------------------------------------------------------ selector
+def test_raft_selector_values_and_tails():
+    assert raft_selector(PHI_BAR, PHI_BAR, CHI) == pytest.approx(1.0, abs=1e-15)
+    phi = np.array([0.9, 1.0, 1.05, 1.1, 1.15, 1.3])
+    np.testing.assert_allclose(raft_selector(phi, PHI_BAR, CHI), 1 + np.tanh(CHI * (phi - PHI_BAR)),
+                               rtol=1e-13, atol=1e-15)
+    # far below the threshold 1 + tanh cancels to 0; the logistic form keeps 2 exp(-2x) exactly
+    assert raft_selector(0.0, PHI_BAR, CHI) == pytest.approx(2 * math.exp(-2 * CHI * PHI_BAR), rel=1e-12)
+    assert raft_selector(10.0, PHI_BAR, CHI) == 2.0
+
+
+def test_uniform_thick_membrane_is_all_raft(mesh):
+    obs = observe(mesh, phi=np.full(mesh.n_cells, 1.6))      # chi (phi - phi_bar) = 25: f = 2 - 4e-22
+    assert set(obs) == set(SNAPSHOT_COLUMNS)
+    assert obs["raft_area"] == pytest.approx(2 * mesh.area, rel=1e-14)
+    assert obs["phi_Lo"] == pytest.approx(1.0, abs=1e-14)
+    assert obs["phi_Ld"] == pytest.approx(0.0, abs=1e-14)
+    assert obs["phi_max"] == obs["phi_min"] == pytest.approx(1.6)
+    assert obs["xi_mean"] == pytest.approx(0.1, rel=1e-14)
+    assert obs["xi_total"] == pytest.approx(0.1 * mesh.area, rel=1e-14)
+    assert obs["zeta_total"] == pytest.approx(0.01 * mesh.area, rel=1e-14)
+    assert math.isnan(obs["free_energy"])
+
+
+def test_step_on_half_disk_gives_half_ordered(mesh):
+    x = mesh.cell_centers[:, 0]
+    phi = np.where(x > 0, 1.5, 1.0)
+    obs = observe(mesh, phi)
+    # mesh error: the cells cut by x = 0 (a band h wide along a diameter 2R): <= h / (pi R)
+    h, R = 0.5, 5.0
+    assert abs(obs["phi_Lo"] - 0.5) < h / (math.pi * R) / 3
+    # discrete identity: f = 2 - 2e-40 on the right, f(1.0) = 2 / (1 + e^10) on the left
+    right = mesh.cell_areas[x > 0].sum() / mesh.area
+    f_left = 2 / (1 + math.exp(2 * CHI * 0.1))
+    assert obs["phi_Lo"] == pytest.approx(right + (1 - right) * f_left / 2, rel=1e-13)
+
+
+def test_smooth_antisymmetric_profile_converges_to_half(mesh, fine_mesh):
+    """phi = phi_bar + 0.2 x / R: f - 1 is odd in x, so phi_Lo = 1/2 exactly on the disk."""
+    errors = []
+    for m in (mesh, fine_mesh):
+        phi = PHI_BAR + 0.2 * m.cell_centers[:, 0] / 5.0
+        errors.append(abs(observe(m, phi)["phi_Lo"] - 0.5))
+    rate = 2.0    # midpoint rule on cells
+    observed = math.log(errors[0] / errors[1]) / math.log(2.0)
+    assert errors[0] < 1e-4
+    assert observed > rate - 0.2, (errors, observed)
+
+
+def test_raft_viscosity_uniform_trC_equals_the_law(mesh):
+    rng = np.random.default_rng(3)
+    phi = 1.0 + 0.3 * rng.random(mesh.n_cells)               # any raft pattern
+    obs = observe(mesh, phi, trC=3.2, Kr=0.9)
+    expected = 0.9 * (1 + TAU * (3.2 - 3.0))
+    assert obs["raft_viscosity_ratio"] == pytest.approx(expected, rel=1e-13)
+    assert obs["raft_viscosity"] == pytest.approx(ETA0 * expected, rel=1e-13)
+
+
+def test_newtonian_raft_viscosity_is_Kr_weighted_mean_over_rafts(mesh):
+    x = mesh.cell_centers[:, 0]
+    phi = np.where(x > 0, 1.6, 0.8)                          # f(0.8) = 2 e^-30: no raft on the left
+    Kr = np.where(x > 0, 0.8, 1.0)
+    obs = observe(mesh, phi, trC=3.5, Kr=Kr, tau=0.0)
+    assert obs["raft_viscosity_ratio"] == pytest.approx(0.8, rel=1e-12)
+    # any law through the eta argument: eta = eta0 (1 + tau (trC - 3)) reproduces the formula
+    trC = 3.0 + 0.1 * np.abs(x) / 5
+    a = observe(mesh, phi, trC=trC, Kr=Kr)
+    b = observe(mesh, phi, trC=trC, Kr=Kr, eta=ETA0 * (1 + TAU * (trC - 3)))
+    assert b["raft_viscosity_ratio"] == pytest.approx(a["raft_viscosity_ratio"], rel=1e-13)
+
+
+def test_species_ranges_and_rejection_of_nan(mesh):
+    x, y = mesh.cell_centers.T
+    xi = 0.1 + 0.02 * x
+    obs = observe(mesh, phi=1.0, xi=xi, zeta=-0.01 + 0 * x)
+    assert obs["xi_min"] == xi.min() and obs["xi_max"] == xi.max()
+    assert obs["zeta_min"] == pytest.approx(-0.01)               # negative values reported, not clamped
+    bad = xi.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="xi"):
+        observe(mesh, phi=1.0, xi=bad)
+
+
+def test_free_energy_parts_and_chemical_potential():
+    areas = np.array([2.0])
+    G, eps, w, n0 = 5 / 3, 0.05, (5.25, 2.25), (0.1, 0.01)
+    rest = free_energy(areas, 0.1, 0.01, 1.0, 3.0, shear_modulus=G, epsilon=eps, couplings=w, initial=n0)
+    wells = 2.0 * (double_well_energy(0.1, eps) + double_well_energy(0.01, eps))
+    assert rest["total"] == pytest.approx(wells, rel=1e-14)
+    assert rest["elastic"] == 0.0 and rest["coupling"] == 0.0 and not rest["gradient_included"]
+    # d psi / d xi = -w_xi (phi - 1) + f'(xi): the model's mu_xi without the gradient term
+    xi, phi, d = 0.3, 1.2, 1e-6
+    e = [free_energy(np.array([1.0]), xi + s, 0.01, phi, 3.3, shear_modulus=G, epsilon=eps, couplings=w,
+                     initial=n0)["total"] for s in (-d, d)]
+    mu = -w[0] * (phi - 1) + double_well_derivative(xi, eps)
+    assert (e[1] - e[0]) / (2 * d) == pytest.approx(mu, rel=1e-7)
+    g = free_energy(areas, 0.1, 0.01, 1.0, 3.0, shear_modulus=G, epsilon=eps, couplings=w, initial=n0,
+                    gamma=0.1, grad_xi_sq=np.array([4.0]))
+    assert g["gradient"] == pytest.approx(2.0 * 0.5 * 0.1 * 4.0) and g["gradient_included"]
+
+
+# ------------------------------------------------------------------ time series
+def test_peak_time_is_exact_on_a_sampled_parabola():
+    rng = np.random.default_rng(7)
+    t = np.sort(np.concatenate([[0.0, 800.0], rng.uniform(0, 800, 40)]))   # irregular steps
+    t_star, y_star = 431.37, 0.62
+    y = y_star - 3e-6 * (t - t_star) ** 2
+    tp, yp = peak_time(t, y)
+    assert tp == pytest.approx(t_star, abs=1e-9)
+    assert yp == pytest.approx(y_star, abs=1e-13)
+    # the plain sample would be off by up to half a step
+    assert abs(t[np.argmax(y)] - t_star) > 1e-3
+
+
+def test_peak_time_edges_and_nan():
+    t = np.arange(5.0)
+    assert peak_time(t, [5, 4, 3, 2, 1]) == (0.0, 5.0)
+    assert peak_time(t, [1, 2, 3, 4, 5]) == (4.0, 5.0)
+    assert peak_time(t, [np.nan, 1, 3, 1, np.nan]) == pytest.approx((2.0, 3.0))
+    assert all(math.isnan(v) for v in peak_time(t, np.full(5, np.nan)))
+
+
+def test_lifespan_is_exact_on_a_piecewise_linear_signal():
+    t = np.array([0.0, 1.0, 2.0, 3.0, 5.0, 6.0, 8.0, 10.0])
+    y = np.array([0.0, 0.1, 0.1, 0.0, 0.2, 0.2, 0.0, 0.0])
+    # crossings of 0.05: 0.5, 2.5, 3.5, 7.5 -> intervals (0.5, 2.5), (3.5, 7.5)
+    assert np.allclose(intervals_above(t, y, 0.05), [(0.5, 2.5), (3.5, 7.5)], rtol=0, atol=1e-14)
+    assert time_above(t, y, 0.05) == pytest.approx(6.0, abs=1e-13)
+    # the same function sampled densely (breakpoints included) gives the same lifespan
+    dense = np.union1d(t, np.linspace(0, 10, 997))
+    assert time_above(dense, np.interp(dense, t, y), 0.05) == pytest.approx(6.0, abs=1e-12)
+    # intervals open at the ends are cut at the first and last samples
+    assert np.allclose(intervals_above([0.0, 1.0, 2.0], [0.3, 0.0, 0.3], 0.1), [(0.0, 2 / 3), (4 / 3, 2.0)],
+                       rtol=0, atol=1e-15)
+    assert time_above([0.0, 1.0], [0.0, 0.01], 0.05) == 0.0
+
+
+def test_time_series_summary():
+    t = np.concatenate([np.arange(0.0, 400.0, 20.0), np.arange(400.0, 460.0, 3.0), np.arange(460.0, 900, 20)])
+    series = {c: np.full(t.shape, np.nan) for c in TIME_SERIES_COLUMNS}
+    series["t"] = t
+    series["xi_mean"] = 0.4 - 1e-5 * (t - 432.5) ** 2
+    series["xi_max"] = 0.9 - 2e-5 * (t - 428.0) ** 2
+    # breakpoints 421, 430, 457 are sample times: the sampled interpolant is the signal itself
+    series["phi_Lo"] = np.interp(t, [0, 421, 430, 457, 900], [0.0, 0.0, 0.3, 0.0, 0.0])
+    series["raft_viscosity_ratio"] = 1 + 5 * series["phi_Lo"]
+    series["phi_max"] = 1 + series["phi_Lo"]
+    s = TimeSeriesSummary.from_series(series, lifespan_threshold=0.1)
+    assert s.activation_time == pytest.approx(432.5, abs=1e-9)
+    assert s.activation_value == pytest.approx(0.4, abs=1e-12)
+    assert s.activation_time_max_xi == pytest.approx(428.0, abs=1e-9)
+    # phi_Lo > 0.1 from 421 + 9/3 = 424 to 430 + 27 * 2/3 = 448
+    assert np.allclose(s.raft_intervals, [(424.0, 448.0)], rtol=0, atol=1e-12)
+    assert s.raft_lifespan == pytest.approx(24.0, abs=1e-12)
+    assert s.peak_phi_Lo == pytest.approx(series["phi_Lo"].max())
+    assert s.peak_raft_viscosity_ratio == pytest.approx(1 + 5 * s.peak_phi_Lo)
+    assert s.max_phi == pytest.approx(1 + s.peak_phi_Lo)
+    assert s.t_end == t[-1]
+    d = s.to_dict()
+    assert d["raft_intervals"] and d["lifespan_threshold"] == 0.1
