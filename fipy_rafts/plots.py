@@ -1,0 +1,177 @@
+"""PNG figures of a run (matplotlib, Agg backend, headless).
+
+- :func:`plot_fields`: maps of cell fields (e.g. ξ, φ, η) side by side, one
+  ``tripcolor`` per field with flat shading (one colour per triangle, the
+  finite-volume cell value) and a colour bar with units.
+- :func:`plot_timeseries`: the observables of ``timeseries.csv`` against time.
+- :func:`plot_mesh_quality`: the triangulation and its angle histogram.
+
+Figures are built on :class:`matplotlib.figure.Figure` (no pyplot state, no GUI)
+and written atomically (:func:`fipy_rafts.output.atomic_path`).
+Field arrays are in internal units (µm, s, MPa); :data:`FIELD_LABELS` maps
+known names to labels and display units (η is shown in Pa·s).
+"""
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+
+from .output import atomic_path, read_timeseries
+
+__all__ = ["plot_fields", "plot_timeseries", "plot_mesh_quality", "FIELD_LABELS"]
+
+#: name -> (label, display unit, factor from internal to display unit, colormap)
+FIELD_LABELS = {
+    "xi": ("GPCR fraction ξ", "", 1.0, "viridis"),
+    "zeta": ("MRP fraction ζ", "", 1.0, "viridis"),
+    "phi": ("thickness stretch φ", "", 1.0, "magma"),
+    "eta": ("viscosity η", "Pa·s", 1e6, "cividis"),
+    "trC": ("tr C", "", 1.0, "plasma"),
+    "Kr": ("K_r", "", 1.0, "plasma"),
+    "J0": ("area stretch J0", "", 1.0, "magma"),
+    "raft": ("raft selector f(φ)", "", 1.0, "Greys"),
+    "alpha": ("ligand source α_ξ", "1/s", 1.0, "inferno"),
+    "mu_xi": ("chemical potential μ_ξ", "MPa", 1.0, "coolwarm"),
+    "mu_zeta": ("chemical potential μ_ζ", "MPa", 1.0, "coolwarm"),
+    "u_norm": ("displacement |u|", "µm", 1.0, "viridis"),
+}
+
+
+def _figure(**kwargs):
+    """A figure outside pyplot (no global state, no GUI): it renders with Agg."""
+    from matplotlib.figure import Figure
+
+    return Figure(**kwargs)
+
+
+def _save(fig, path):
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=fig.dpi)
+    return path
+
+
+def plot_fields(mesh, fields: Mapping[str, np.ndarray], path, title: str = "",
+                units: Mapping[str, str] | None = None, ncols: int | None = None, dpi: int = 110):
+    """Maps of cell fields on the reference mesh, side by side, each with a colour bar.
+
+    Parameters
+    ----------
+    mesh : MembraneMesh
+        ``vertices`` (µm) and ``triangles``; field values are per triangle.
+    fields : dict name -> (n_cells,) array
+        Known names (:data:`FIELD_LABELS`: ``xi``, ``phi``, ``eta``, ...) get
+        labels and display units; others are shown as they are.
+    path : path-like
+        PNG file.
+    title : str
+        Figure title (e.g. ``"t = 430 s"``).
+    units : dict name -> unit string, optional
+        Units of fields not in :data:`FIELD_LABELS` (values shown unscaled).
+    """
+    import matplotlib.tri as mtri
+
+    names = list(fields)
+    if not names:
+        raise ValueError("plot_fields: no fields")
+    ncols = ncols or min(len(names), 3)
+    nrows = math.ceil(len(names) / ncols)
+    fig = _figure(figsize=(4.3 * ncols, 3.8 * nrows), dpi=dpi)
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    tri = mtri.Triangulation(mesh.vertices[:, 0], mesh.vertices[:, 1], mesh.triangles)
+    units = dict(units or {})
+    for ax, name in zip(axes.flat, names):
+        label, unit, factor, cmap = FIELD_LABELS.get(name, (name, units.get(name, ""), 1.0, "viridis"))
+        values = np.asarray(fields[name], dtype=float) * factor
+        if values.shape != (len(mesh.triangles),):
+            raise ValueError(f"plot_fields: {name!r} has shape {values.shape}, expected "
+                             f"({len(mesh.triangles)},) cell values")
+        pc = ax.tripcolor(tri, facecolors=values, cmap=cmap, shading="flat")
+        cb = fig.colorbar(pc, ax=ax, shrink=0.85)
+        cb.set_label(f"{label} ({unit})" if unit else label)
+        ax.set_title(f"{label}\nmin {values.min():.4g}, max {values.max():.4g}", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (µm)")
+        ax.set_ylabel("y (µm)")
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_timeseries(csv_path, png_path, title: str = "", dpi: int = 110):
+    """Panels of a time-series CSV against t (s).
+
+    Panels: mean/max ξ and ζ; max/mean φ; φ_Lo; η̄_raft/η0; dt (log scale).
+    Columns that are absent or all NaN are skipped.
+    """
+    data = read_timeseries(csv_path)
+    t = data["t"]
+
+    def has(c):
+        return c in data and np.isfinite(data[c]).any()
+
+    panels = [
+        ("species", [("xi_mean", "mean ξ", "C0", "-"), ("xi_max", "max ξ", "C0", "--"),
+                     ("zeta_mean", "mean ζ", "C1", "-"), ("zeta_max", "max ζ", "C1", "--")], "fraction",
+         False),
+        ("thickness stretch", [("phi_max", "max φ", "C3", "--"), ("phi_mean", "mean φ", "C3", "-")], "φ",
+         False),
+        ("ordered fraction", [("phi_Lo", "φ_Lo", "C2", "-")], "φ_Lo", False),
+        ("raft viscosity", [("raft_viscosity_ratio", "η̄_raft/η0", "C4", "-")], "η̄_raft/η0", False),
+        ("time step", [("dt", "dt", "k", "-")], "dt (s)", True),
+    ]
+    panels = [p for p in panels if any(has(c) for c, *_ in p[1])]
+    if not panels:
+        raise ValueError(f"plot_timeseries: {csv_path} has none of the plotted columns")
+    fig = _figure(figsize=(7, 2.0 * len(panels) + 0.6), dpi=dpi)
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)
+    for ax, (name, curves, ylabel, logy) in zip(axes[:, 0], panels):
+        for col, label, color, style in curves:
+            if has(col):
+                ax.plot(t, data[col], style, color=color, label=label, lw=1.3)
+        ax.set_ylabel(ylabel)
+        if logy:
+            ax.set_yscale("log")
+        if len([c for c, *_ in curves if has(c)]) > 1:
+            ax.legend(fontsize=8, loc="best")
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t (s)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, png_path)
+
+
+def plot_mesh_quality(mesh, path, title: str = "", dpi: int = 110):
+    """The triangulation, the histogram of triangle angles (log counts) and ``mesh.quality()``."""
+    v, t = mesh.vertices, mesh.triangles
+    angles = []
+    for i in range(3):
+        p, q, r = v[t[:, i]], v[t[:, (i + 1) % 3]], v[t[:, (i + 2) % 3]]
+        e1, e2 = q - p, r - p
+        c = np.einsum("ij,ij->i", e1, e2) / (np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1))
+        angles.append(np.degrees(np.arccos(np.clip(c, -1, 1))))
+    angles = np.concatenate(angles)
+    fig = _figure(figsize=(12, 4.4), dpi=dpi)
+    a1, a2, a3 = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.1, 1.0, 0.6]})
+    a1.triplot(v[:, 0], v[:, 1], t, lw=0.3, color="k")
+    a1.set_aspect("equal")
+    a1.set_xlabel("x (µm)")
+    a1.set_ylabel("y (µm)")
+    a1.set_title(f"{len(t)} triangles, {len(v)} vertices", fontsize=9)
+    a2.hist(angles, bins=60, color="C0", log=True)
+    a2.set_xlabel("triangle angle (deg)")
+    a2.set_ylabel("count")
+    q = mesh.quality() if hasattr(mesh, "quality") else {}
+    text = "\n".join(f"{k}: {val:.4g}" if isinstance(val, float) else f"{k}: {val}" for k, val in q.items())
+    if text:
+        a3.text(0.0, 0.98, text, transform=a3.transAxes, va="top", fontsize=8, family="monospace")
+    a3.set_axis_off()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
