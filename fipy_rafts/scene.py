@@ -99,7 +99,8 @@ class Physics:
     coupling_zeta: float = _f(2.25, "stress", "w_zeta, thickening coupling of MRP", _nonneg)
     coupling_scaling: str = _f("proportional", "choice", "fixed w_i, or w_i * E / coupling_reference_modulus",
                                choices=("fixed", "proportional"))
-    coupling_reference_modulus: float = _f(5.0, "stress", "E at which w_i take their table values",
+    coupling_reference_modulus: float = _f(10.0, "stress", "E at which w_i take their table values "
+                                           "(10 MPa: rest state stable for E in 2-13 MPa, see stability)",
                                            _positive)
     binding_rate: float = _f(5.18, "", "k_b of the ligand source alpha = k_b (Q_L/Q) iota g(t)", _nonneg)
     decay_xi: float = _f(1.1e-3, "rate", "delta_xi, GPCR deactivation", _nonneg)

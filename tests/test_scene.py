@@ -34,7 +34,7 @@ eta0 = "1e9 Pa*s"
     assert s.viscosity.eta0 == pytest.approx(1e3)
     assert s.parameters.shear_modulus == pytest.approx(13 / 3)
     assert s.parameters.epsilon == 0.05 and s.parameters.gamma == 0.1
-    assert s.parameters.couplings == pytest.approx((5.25 * 13 / 5, 2.25 * 13 / 5))
+    assert s.parameters.couplings == pytest.approx((5.25 * 13 / 10, 2.25 * 13 / 10))
     with pytest.raises(Exception):
         s.parameters.young_modulus = 1.0  # frozen
 

@@ -25,7 +25,7 @@ def test_model_relation_matches_hand_eigenvalues(E, xi, k):
 
 def test_full_relation_hand_value_with_remodelling_flux():
     # second parameter set: E = 5 MPa, p_o = 0, with K_r(xi, zeta) and the grad K_r flux
-    s = scene_from_dict({"parameters": {"outer_pressure": 0.0}})
+    s = scene_from_dict({"parameters": {"outer_pressure": 0.0, "coupling_scaling": "fixed"}})
     P = s.parameters
     xi, zeta, k = 0.3, 0.01, 2.0
     r1 = 0.35
@@ -60,7 +60,8 @@ def test_viscosity_slows_growth_consistently():
 
 
 def test_consistent_rest_state_stable_by_model_relation_and_literal_flagged():
-    cons = analyze_scene(scene_from_dict({}), xi_values=[0.1, 0.5], morphotaxis=False)
+    cons = analyze_scene(scene_from_dict({"parameters": {"coupling_reference_modulus": "5 MPa"}}),
+                         xi_values=[0.1, 0.5], morphotaxis=False)
     assert cons["rest"]["stable"]
     assert not cons["scan"][1]["stable"]
     assert 0.8 < cons["scan"][1]["fastest_wavelength_um"] < 1.3  # MODEL.md §6: ~1 um
@@ -75,8 +76,15 @@ def test_full_relation_rest_state_finding():
     # With the grad K_r flux and the outer pressure's thinning in mu0, the paper's table
     # (couplings at E = 5 MPa) makes the rest state long-wave unstable; weaker coupling
     # (table values at E = 7 MPa) restores stability. Stored reference numbers.
-    base = analyze_scene(scene_from_dict({}), xi_values=[0.1])
+    base = analyze_scene(scene_from_dict({"parameters": {"coupling_reference_modulus": "5 MPa"}}), xi_values=[0.1])
     assert not base["rest"]["stable"]
     assert base["rest"]["growth_rate_per_s"] == pytest.approx(49.51, rel=2e-3)
     weak = analyze_scene(scene_from_dict({"parameters": {"coupling_reference_modulus": "7 MPa"}}), xi_values=[0.1])
     assert weak["rest"]["stable"]
+    # the default reference modulus (10 MPa) keeps the rest state stable over the paper's E range
+    for E in (2, 5, 13):
+        r = analyze_scene(scene_from_dict({"parameters": {"young_modulus": E}}), xi_values=[0.1])
+        assert r["rest"]["stable"], E
+    stiff = analyze_scene(scene_from_dict({"parameters": {"young_modulus": 13, "coupling_reference_modulus": 8.4}}),
+                          xi_values=[0.1])
+    assert not stiff["rest"]["stable"]  # the margin: 8.43 MPa is the smallest stable reference at E = 13

@@ -27,6 +27,7 @@ def test_creep_matches_independent_ode():
     # step in p_o at t = 0 on a tough membrane (eta = 1e9 Pa s), no ligand
     scene = scene_from_dict({
         "scene": {"model": "well-mixed"},
+        "parameters": {"coupling_scaling": "fixed"},
         "viscosity": {"law": "strain-sensitive", "eta0": "1e9 Pa*s", "tau": 2.0},
         "ligand": {"kernel": "none"},
         "time": {"end": "3000 s"},
@@ -55,6 +56,7 @@ def test_creep_matches_independent_ode():
 
 def test_well_mixed_species_and_quasistatic_mechanics():
     scene = scene_from_dict({"scene": {"model": "well-mixed"}, "viscosity": {"law": "newtonian", "eta0": 0.0},
+                             "parameters": {"coupling_scaling": "fixed"},
                              "time": {"end": "1200 s"}})
     r = solve_well_mixed(scene)
     assert not r.viscous
