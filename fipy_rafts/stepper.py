@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 
 import numpy as np
 
@@ -125,6 +126,7 @@ class StaggeredStepper:
         self.mech = None          # last accepted mechanics result (or None)
         self._trial = None
         self._last_mode = None
+        self.timing = {"species": 0.0, "mechanics": 0.0}
 
     # -------------------------------------------------------------- helpers
     def _mode_for(self, dt) -> str:
@@ -154,14 +156,17 @@ class StaggeredStepper:
         mech_iters = 0
         result = None
         for sweep in range(1, self.max_sweeps + 1):
+            t0 = time.perf_counter()
             self.species.solve_step(dt, alpha, phi_x)
             n_now = self._species_vector()
+            self.timing["species"] += time.perf_counter() - t0
             if not np.all(np.isfinite(n_now)):
                 raise StepFailure(f"species produced non-finite values at sweep {sweep} (dt = {dt:.3g} s)",
                                   "species", residuals)
             if mode == "none":
                 self._trial = (n_now, phi_x, self.u, None)
                 return StepInfo(dt, 1, [], 0, mode, True)
+            t0 = time.perf_counter()
             W = self.species.thickening_source()
             Kr = self.species.kr()
             if mode == "local-linear":
@@ -177,6 +182,7 @@ class StaggeredStepper:
                 mech_iters += result.iterations
                 u_guess = result.u
                 phi_h = result.phi
+            self.timing["mechanics"] += time.perf_counter() - t0
             r_phi = float(np.max(np.abs(phi_h - phi_x)))
             r_n = float(np.max(np.abs(n_now - n_prev))) if n_prev is not None else np.inf
             residuals.append((r_phi, r_n))

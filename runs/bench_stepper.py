@@ -1,0 +1,76 @@
+"""Benchmark of the staggered stepper on the reference scene.
+
+Runs ``runs/reference.toml`` (or SCENE) once per coupling method and prints
+wall time, steps (accepted / rejected), sweeps per step, and the share of
+time in species + mechanics, observables and output.
+
+Cost: the full 1-hour reference scene, once per method (minutes each).
+
+    OMP_NUM_THREADS=1 python runs/bench_stepper.py                       # all methods, full scene
+    OMP_NUM_THREADS=1 python runs/bench_stepper.py --end 600 --methods gauss-seidel anderson
+"""
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fipy_rafts.output import RunDirectory  # noqa: E402
+from fipy_rafts.scene import load_scene  # noqa: E402
+from fipy_rafts.simulation import RunStopped, Simulation  # noqa: E402
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scene", nargs="?", default=str(Path(__file__).with_name("reference.toml")))
+    p.add_argument("--end", type=float, help="end time in s (default: the scene's)")
+    p.add_argument("--methods", nargs="+", default=["gauss-seidel", "aitken", "anderson"])
+    p.add_argument("--set", dest="overrides", action="append", default=[])
+    args = p.parse_args()
+    rows = []
+    for method in args.methods:
+        overrides = list(args.overrides) + [f"solver.coupling='{method}'", "output.figures=false",
+                                            "output.vtu=false"]
+        if args.end:
+            overrides.append(f"time.end={args.end}")
+        scene = load_scene(args.scene, overrides)
+        scene = scene.replace(output={"snapshot_times": [t for t in scene.output.snapshot_times
+                                                         if t <= scene.time.end]})
+        with tempfile.TemporaryDirectory() as tmp:
+            sim = Simulation(scene, RunDirectory(tmp))
+            t0 = time.perf_counter()
+            status = "ok"
+            try:
+                from fipy_rafts.mesh import build_mesh
+                sim.mesh = build_mesh(scene.mesh_spec())
+                sim.run.write_provenance(scene.to_toml(), mesh_quality=sim.mesh.quality())
+                sim.initialise()
+                sim.evolve()
+                summary = sim.finish()
+            except RunStopped as exc:
+                status = f"stopped: {exc}"[:60]
+                summary = {}
+            wall = time.perf_counter() - t0
+        tm = sim.timing
+        st = sim.stepper.timing if sim.stepper else {"species": 0.0, "mechanics": 0.0}
+        rows.append((method, sim.mesh.n_cells, wall, sim.accepted, sim.rejected,
+                     sim.sweeps_total / max(sim.accepted, 1), 100 * st["species"] / wall,
+                     100 * st["mechanics"] / wall, 100 * tm["observe"] / wall, 100 * tm["write"] / wall,
+                     summary.get("activation_time", float("nan")), summary.get("max_phi", float("nan")), status))
+    print(f"\nscene {args.scene}, end {scene.time.end:g} s")
+    print(f"{'coupling':14s} {'cells':>6s} {'wall[s]':>8s} {'steps':>6s} {'rej':>5s} {'sweeps/step':>11s} "
+          f"{'spec%':>6s} {'mech%':>6s} {'obs%':>5s} {'out%':>5s} {'t_act[s]':>9s} {'max phi':>8s}  status")
+    for r in rows:
+        print(f"{r[0]:14s} {r[1]:6d} {r[2]:8.1f} {r[3]:6d} {r[4]:5d} {r[5]:11.2f} {r[6]:6.1f} {r[7]:6.1f} "
+              f"{r[8]:5.1f} {r[9]:5.1f} {r[10]:9.1f} {r[11]:8.3f}  {r[12]}")
+
+
+if __name__ == "__main__":
+    main()
