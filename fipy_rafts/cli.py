@@ -78,6 +78,14 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--json", action="store_true", help="machine-readable output")
     a.add_argument("--relation", choices=("full", "model"), default="full",
                    help="full: with the grad K_r flux (as solved); model: MODEL.md section 6 relation")
+    c = sub.add_parser("compare", help="staggered vs monolithic over a ladder of resolutions (work-precision)")
+    scene_args(c)
+    c.add_argument("--ladder", nargs="+", default=None, metavar="HF:TF",
+                   help="cell-size and tolerance factors relative to the scene's, e.g. 2:4 1.4:2 1:1")
+    c.add_argument("--reference", choices=("staggered", "monolithic"), default="monolithic",
+                   help="solver whose finest run is the reference")
+    c.add_argument("--solvers", nargs="+", default=["staggered", "monolithic"])
+    c.add_argument("--output", help="folder for the table and plot (default: results/<name>-compare)")
     sub.add_parser("show-defaults", help="every scene key with its default and meaning")
     sub.add_parser("scenes", help="list the scenes in runs/")
     return p
@@ -107,6 +115,27 @@ def main(argv=None) -> int:
             from .stability import analyze_scene, format_report
             result = analyze_scene(scene, morphotaxis=args.relation == "full")
             print(json.dumps(result, indent=2) if args.json else format_report(result))
+            return 0
+        if args.command == "compare":
+            from .compare import DEFAULT_LADDER, compare_scene, format_table, plot_work_precision
+            from .output import atomic_write_json, atomic_write_text
+            ladder = DEFAULT_LADDER
+            if args.ladder:
+                try:
+                    ladder = [tuple(float(x) for x in item.split(":")) for item in args.ladder]
+                except ValueError:
+                    raise SceneError(f"--ladder {args.ladder}: expected items HF:TF such as 2:4") from None
+            times = tuple(scene.output.snapshot_times) or (scene.time.end,)
+            runs, ref, rows = compare_scene(scene, ladder, tuple(args.solvers), args.reference, times)
+            table = format_table(rows, times)
+            outdir = Path(args.output) if args.output else Path(scene.output.directory) / f"{scene.scene.name}-compare"
+            outdir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(outdir / "compare.txt", table + "\n")
+            atomic_write_json(outdir / "compare.json", rows)
+            plot_work_precision(rows, times, outdir / "work_precision.png")
+            print(f"reference: finest {ref.solver} run ({ref.mesh.n_cells} cells, tolerance {ref.tolerance:g})")
+            print(table)
+            print(f"table and plot in {outdir}")
             return 0
         if args.command == "run":
             from .simulation import RunStopped, run_scene

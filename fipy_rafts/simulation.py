@@ -92,6 +92,10 @@ class Simulation:
         self.rejected_since_last = 0
         self.sweeps_total = 0
         self.last_row = None
+        #: fields at the snapshot times, kept in memory when ``capture`` is set (comparisons)
+        self.capture = False
+        self.captured = {}
+        self.series = []
 
     # ---------------------------------------------------------- initialise
     def initialise(self, restart: bool = False):
@@ -305,6 +309,8 @@ class Simulation:
         t0 = time.perf_counter()
         if self.writer is not None:
             self.writer.write(self.last_row)
+        elif self.capture:
+            self.series.append(dict(self.last_row))
         if self.next_snapshot < len(self.snapshot_times) and self.t >= self.snapshot_times[self.next_snapshot] - 1e-9:
             self._snapshot()
             self.next_snapshot += 1
@@ -321,6 +327,8 @@ class Simulation:
         self.timing["write"] += time.perf_counter() - t0
 
     def _snapshot(self):
+        if self.capture:
+            self.captured[float(self.t)] = {k: np.array(v) for k, v in self.fields().items()}
         if self.run is None:
             return
         f = self.fields()
