@@ -1,0 +1,638 @@
+r"""FiPy finite-volume Cahn–Hilliard equations of the two species ξ, ζ (MODEL.md §3–§4).
+
+Continuous problem
+------------------
+For each species :math:`n_i \in \{\xi, \zeta\}` on the (reference) domain Ω with no flux at the rim
+
+.. math::
+
+    \partial_t n_i = \nabla\cdot\big(L_i \nabla (K_r \mu_i)\big) + \Gamma_i, \qquad
+    \mu_i = -w_i(\varphi - 1) + f'(n_i) - \gamma \nabla^2 n_i,
+
+with the double well :math:`f(n) = h (n-a)^2 (b-n)^2` (the paper: :math:`h = 1/(4\varepsilon)`,
+:math:`a = 0`, :math:`b = 1`, so :math:`f' = n(1-n)(1-2n)/(2\varepsilon)`), the Lotka–Volterra terms
+:math:`\Gamma_\xi = \xi(\alpha - \delta_\xi - \beta_{\xi\zeta}\zeta)`,
+:math:`\Gamma_\zeta = \zeta(-\delta_\zeta + \beta_{\zeta\xi}\xi)` and the remodelling Jacobian of the
+mixture rule :math:`K_r = (1 + (r-1)s^0)/(1 + (r-1)(\xi+\zeta))` (:mod:`fipy_rafts.kinetics`).
+The thickness stretch φ is *given* (a cell array per call): φ ≡ 1, a prescribed φ(x, t), or the
+mechanics' latest iterate inside the stepper's coupling loop.
+
+Unknowns and equations
+----------------------
+Each species is solved as a coupled FiPy pair :math:`(n_i, \psi_i)` with :math:`\psi_i = K_r \mu_i`
+(two second-order equations joined with ``&``; FiPy cannot couple a fourth-order term):
+
+.. math::
+
+    \frac{n_i - n_i^{old}}{\Delta t} = \nabla\cdot(M_i \nabla \psi_i) + r_i\, n_i + S_i,
+    \qquad
+    \frac{\psi_i}{K_r} = -w_i(\varphi-1) + [f']_{\Delta t}(n_i) - \gamma \nabla^2 n_i .
+
+Because the flux is written on ψ, the "morphotaxis" part :math:`L\mu\nabla K_r` of
+:math:`L\nabla(K_r\mu)` is included exactly, and no-flux (zero normal gradient of n and ψ, FiPy's
+default on exterior faces) is the paper's condition: with :math:`\partial_\nu n_i = 0` also
+:math:`\partial_\nu K_r = 0`, so :math:`\partial_\nu\psi = K_r \partial_\nu\mu`.
+:math:`1/K_r = (1 + (r-1)(\xi+\zeta))/(1 + (r-1)s^0)` is linear in the fractions and enters as an
+``ImplicitSourceTerm`` on ψ with a positive coefficient (FiPy keeps it implicit).
+:math:`M_i = L_i` (default) or the degenerate option :math:`M_i = L_i \max(n(1-n), 0)` evaluated at the
+arithmetic face mean of the latest iterate (``mobility_law="degenerate"``; not the paper's model).
+
+Reactions: :math:`\Gamma_i = r_i n_i` with :math:`r_\xi = \alpha - \delta_\xi - \beta_{\xi\zeta}\zeta`,
+:math:`r_\zeta = -\delta_\zeta + \beta_{\zeta\xi}\xi` as an ``ImplicitSourceTerm(r_i)``: FiPy treats it
+implicitly in the cells where :math:`r_i < 0` (decay, where that stabilises) and moves it to the right
+hand side, evaluated at the latest iterate, where :math:`r_i > 0`.  The other species enters through its
+latest iterate (block Gauss–Seidel, ξ then ζ).  Once the sweeps have converged the step is backward
+Euler, fully implicit, for the reactions.
+
+Time discretisation of the double well (``scheme``)
+---------------------------------------------------
+Write :math:`m = n - c`, :math:`c = (a+b)/2`, :math:`d = (b-a)/2`, so
+:math:`f = h(m^2 - d^2)^2 = f_c + f_e` with the convex part :math:`f_c = h(m^4 + d^4)` and the
+concave part :math:`f_e = -2 h d^2 m^2`.
+
+``"convex-split"`` (default; Eyre's splitting)
+    :math:`[f'] = f_c'(n^{new}) + f_e'(n^{old})`, :math:`f_c' = 4hm^3`, :math:`f_e' = -4hd^2 m`.
+    The implicit cubic is linearised by Newton about the latest iterate :math:`n^*`:
+    :math:`f_c'(n) \approx f_c'(n^*) + f_c''(n^*)(n - n^*)`, :math:`f_c'' = 12hm^2 \ge 0`, an
+    ``ImplicitSourceTerm`` whose sign strengthens the diagonal (FiPy keeps it implicit).
+    Converged sweeps give Eyre's scheme, which for constant mobility, :math:`K_r \equiv 1` and fixed
+    φ is unconditionally energy stable for the discrete energy below, i.e. stable for any Δt
+    (checked with Δt = 100× the fastest growth time).  A single sweep is the linearised splitting.
+``"stabilized"``
+    :math:`[f'] = f'(n^{old}) + S (n - n^{old})` with :math:`S \ge 0` (default :math:`S = 4hd^2`, the
+    largest concave curvature :math:`|\min f''|`); linear in n, one solve per step when nothing else is
+    lagged.
+``"explicit"``
+    :math:`[f'] = f'(n^{old})`: only for comparisons (it blows up for Δt above the growth time).
+
+Discrete free energy and diagnostics
+------------------------------------
+The energy for which the two-point FiPy Laplacian is an exact discrete gradient is
+
+.. math::
+
+    E = \sum_c A_c \sum_i f(n_{i,c})
+      + \frac{\gamma}{2}\sum_i \sum_{f\,\mathrm{interior}} \frac{|f|}{d_f}(n_{i,L} - n_{i,R})^2
+      - \sum_c A_c (\varphi_c - 1) \sum_i w_i (n_{i,c} - n_i^0),
+
+(chemical + gradient + coupling; :math:`|f|` face length, :math:`d_f` distance between the two cell
+centres).  The coupling term has :math:`-w_i(\varphi-1)` as its variation in :math:`n_i` at fixed φ (the
+μ above), and is zero at the reference fractions :math:`n_i^0`.
+
+Linear solver
+-------------
+``linear_solver="lu"`` (default): ``fipy.solvers.scipy.LinearLUSolver`` (exact).  ``"gmres"``:
+scipy GMRES with ``criterion="initial"`` and a tight tolerance; its convergence flag is checked on
+every solve (FiPy's default tolerance accepts wrong answers on these systems, FIPY_NOTES.md) and it
+is tested against LU.
+
+Generic mode
+------------
+:class:`CahnHilliard` runs a plain single-species problem (user mobility, well height and minima,
+gradient coefficient; no reactions, no K_r, no coupling) on any mesh, with the free energy after every
+step, for validation against community benchmarks.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+import numpy as np
+from scipy.sparse.linalg import splu
+from fipy import CellVariable, DiffusionTerm, FaceVariable, ImplicitSourceTerm, TransientTerm
+from fipy.solvers.scipy import LinearGMRESSolver, LinearLUSolver
+
+from .kinetics import remodelling_jacobian
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DoubleWell", "SpeciesSolver", "CahnHilliard", "SCHEMES", "LINEAR_SOLVERS",
+           "make_linear_solver", "discrete_gradient_energy", "SolverFailure"]
+
+SCHEMES = ("convex-split", "stabilized", "explicit")
+LINEAR_SOLVERS = ("lu", "gmres")
+
+
+class SolverFailure(RuntimeError):
+    """A linear solve did not converge (Krylov) or produced non-finite values."""
+
+
+# ---------------------------------------------------------------- double well
+@dataclasses.dataclass(frozen=True)
+class DoubleWell:
+    r"""The quartic double well :math:`f(n) = h (n-a)^2 (b-n)^2` and its convex/concave split.
+
+    Parameters
+    ----------
+    height : float
+        h (energy density).  The paper's well is :meth:`from_epsilon`: h = 1/(4ε).
+    low, high : float
+        The minima a < b.
+    """
+
+    height: float
+    low: float = 0.0
+    high: float = 1.0
+
+    @classmethod
+    def from_epsilon(cls, epsilon: float) -> "DoubleWell":
+        """The paper's f = n²(1 − n)²/(4ε), f′ = n(1 − n)(1 − 2n)/(2ε)."""
+        return cls(1.0 / (4.0 * epsilon), 0.0, 1.0)
+
+    @property
+    def centre(self) -> float:
+        return 0.5 * (self.low + self.high)
+
+    @property
+    def half_width(self) -> float:
+        return 0.5 * (self.high - self.low)
+
+    @property
+    def max_concave_curvature(self) -> float:
+        """|min f″| = 4 h d², at the centre of the well."""
+        return 4.0 * self.height * self.half_width ** 2
+
+    def energy(self, n):
+        return self.height * (n - self.low) ** 2 * (self.high - n) ** 2
+
+    def derivative(self, n):
+        m = n - self.centre
+        return 4.0 * self.height * m * (m * m - self.half_width ** 2)
+
+    def curvature(self, n):
+        m = n - self.centre
+        return 4.0 * self.height * (3.0 * m * m - self.half_width ** 2)
+
+    def convex_derivative(self, n):
+        m = n - self.centre
+        return 4.0 * self.height * m * m * m
+
+    def convex_curvature(self, n):
+        m = n - self.centre
+        return 12.0 * self.height * m * m
+
+    def concave_derivative(self, n):
+        return -4.0 * self.height * self.half_width ** 2 * (n - self.centre)
+
+
+# ---------------------------------------------------------------- linear solvers
+class _TimedLU(LinearLUSolver):
+    """scipy sparse LU that always solves, with one step of iterative refinement, and times it.
+
+    FiPy's own ``LinearLUSolver._solve_`` first checks the residual of the initial guess against
+    ``tolerance`` (default 1e-5) times a scale and returns the guess *unsolved* when it passes; inside
+    Newton/coupling sweeps the guess is the previous iterate, so the default LU silently leaves
+    relative errors ~1e-6 (measured here: 1.6e-7 in ξ after one step).  This override factorises
+    and solves every time.
+    """
+
+    solve_seconds = 0.0
+
+    def _solve_(self, L, x, b):
+        t0 = time.perf_counter()
+        try:
+            maxdiag = float(np.max(np.abs(L.diagonal())))
+            A = (L * (1.0 / maxdiag)).asformat("csc")
+            rhs = b * (1.0 / maxdiag)
+            lu = splu(A, diag_pivot_thresh=1.0, relax=1, panel_size=10, permc_spec=3)
+            x = lu.solve(rhs)
+            x = x + lu.solve(rhs - A @ x)
+            if not np.all(np.isfinite(x)):
+                raise SolverFailure("LU produced non-finite values")
+            return x
+        finally:
+            self.solve_seconds += time.perf_counter() - t0
+
+
+class _TimedGMRES(LinearGMRESSolver):
+    """scipy GMRES (criterion "initial"); raises :class:`SolverFailure` when it does not converge."""
+
+    solve_seconds = 0.0
+
+    def _solve_(self, L, x, b):
+        t0 = time.perf_counter()
+        try:
+            x = super()._solve_(L, x, b)
+        finally:
+            self.solve_seconds += time.perf_counter() - t0
+        conv = getattr(self, "convergence", None)
+        if conv is not None and getattr(conv, "status_code", 0) != 0:
+            raise SolverFailure(f"GMRES did not converge: {conv}")
+        return x
+
+
+def make_linear_solver(kind: str = "lu", tolerance: float = 1e-12, iterations: int = 2000):
+    """The linear solver of one (n, ψ) pair.
+
+    Parameters
+    ----------
+    kind : {"lu", "gmres"}
+        ``"lu"``: scipy sparse LU (exact, default).  ``"gmres"``: scipy GMRES with
+        ``criterion="initial"`` (residual reduced by ``tolerance`` relative to the initial residual)
+        and a convergence check after each solve.
+    """
+    if kind == "lu":
+        return _TimedLU()
+    if kind == "gmres":
+        return _TimedGMRES(tolerance=tolerance, criterion="initial", iterations=iterations)
+    raise ValueError(f"linear_solver: {kind!r} is not one of {', '.join(LINEAR_SOLVERS)}")
+
+
+# ---------------------------------------------------------------- discrete energy helpers
+def _fipy_mesh(mesh):
+    return getattr(mesh, "fipy", mesh)
+
+
+class _TwoPointOperator:
+    r"""FiPy's two-point diffusion operator in numpy: :math:`(\nabla_h\cdot M\nabla_h v)_c =
+    \frac{1}{A_c}\sum_{f \in c} M_f \frac{|f|}{d_f}(v_{nb} - v_c)`, zero flux on exterior faces."""
+
+    def __init__(self, fmesh):
+        interior = np.asarray(fmesh.interiorFaces)
+        self.interior = interior
+        ids = np.asarray(fmesh.faceCellIDs.filled(0))[:, interior]
+        self.left, self.right = ids[0], ids[1]
+        self.weights = np.asarray(fmesh._faceAreas)[interior] / np.asarray(fmesh._cellDistances)[interior]
+        self.volumes = np.asarray(fmesh.cellVolumes)
+
+    def divergence(self, values, face_coeff=1.0):
+        v = np.asarray(values)
+        c = face_coeff if np.ndim(face_coeff) == 0 else np.asarray(face_coeff)[self.interior]
+        flux = c * self.weights * (v[self.right] - v[self.left])
+        out = np.zeros_like(self.volumes)
+        np.add.at(out, self.left, flux)
+        np.add.at(out, self.right, -flux)
+        return out / self.volumes
+
+
+def discrete_gradient_energy(fmesh, values, coefficient=1.0) -> float:
+    r""":math:`\frac{\gamma}{2}\sum_{interior} (|f|/d_f)(n_L - n_R)^2`, the energy of FiPy's two-point
+    Laplacian (:math:`-\sum_c n_c (\nabla^2_h n)_c A_c` equals twice this over γ)."""
+    interior = np.asarray(fmesh.interiorFaces)
+    ids = np.asarray(fmesh.faceCellIDs.filled(0))[:, interior]
+    v = np.asarray(values)
+    w = np.asarray(fmesh._faceAreas)[interior] / np.asarray(fmesh._cellDistances)[interior]
+    return 0.5 * coefficient * float(np.sum(w * (v[ids[0]] - v[ids[1]]) ** 2))
+
+
+# ---------------------------------------------------------------- one (n, psi) pair
+class _Pair:
+    """The coupled FiPy equations of one species; built once, driven through Variables.
+
+    Every coefficient is a CellVariable (or FaceVariable) whose value is set from numpy before each
+    sweep (:meth:`update`); FiPy's lazy expression trees cost more than the assembly itself on small
+    meshes.
+    """
+
+    def __init__(self, n, well: DoubleWell, gradient, mobility, mobility_law, scheme, stabilization,
+                 solver, theta=1.0):
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)}")
+        if mobility_law not in ("constant", "degenerate"):
+            raise ValueError(f"mobility_law: {mobility_law!r} is not one of constant, degenerate")
+        fmesh = n.mesh
+        self.name = name = n.name
+        self.well = well
+        self.scheme = scheme
+        self.gradient = float(gradient)
+        self.n = n
+        self.psi = CellVariable(mesh=fmesh, name=f"psi_{name}", value=0.0)
+        self.psi_accepted = np.array(self.psi.value)
+        #: user source S_i (manufactured solutions)
+        self.source = np.zeros(fmesh.numberOfCells)
+        #: (1 − θ) [∇·(M∇ψ) + r n] at the old state (θ-scheme), set by the owner after each accept
+        self.explicit = np.zeros(fmesh.numberOfCells)
+        self.theta = th = float(theta)
+        self.solver = solver
+        self.mobility_law = mobility_law
+        self.mobility_constant = float(mobility)
+        if scheme == "stabilized":
+            self.stabilization = well.max_concave_curvature if stabilization is None else float(stabilization)
+            if self.stabilization < 0:
+                raise ValueError("stabilization: must be >= 0")
+        # coefficient variables
+        self.rate = CellVariable(mesh=fmesh, value=0.0)          # θ r_i
+        self.rhs_n = CellVariable(mesh=fmesh, value=0.0)         # S_i + explicit part
+        self.inv_kr = CellVariable(mesh=fmesh, value=1.0)        # 1/K_r
+        self.curvature = CellVariable(mesh=fmesh, value=0.0)     # implicit part of f'
+        self.rhs_mu = CellVariable(mesh=fmesh, value=0.0)        # −w(φ−1) + explicit part of f'
+        if mobility_law == "constant":
+            self.mobility = th * self.mobility_constant
+        else:
+            self.mobility = FaceVariable(mesh=fmesh, value=th * self.mobility_constant)
+        eq_n = (TransientTerm(var=n) == DiffusionTerm(coeff=self.mobility, var=self.psi)
+                + ImplicitSourceTerm(coeff=self.rate, var=n) + self.rhs_n)
+        rhs_mu = self.rhs_mu - DiffusionTerm(coeff=self.gradient, var=n)
+        if scheme != "explicit":
+            rhs_mu = rhs_mu + ImplicitSourceTerm(coeff=self.curvature, var=n)
+        eq_psi = ImplicitSourceTerm(coeff=self.inv_kr, var=self.psi) == rhs_mu
+        self.equation = eq_n & eq_psi
+
+    def face_mobility(self):
+        """M_f = L (constant) or L max(n̄(1 − n̄), 0) at the arithmetic face mean of the iterate."""
+        if self.mobility_law == "constant":
+            return self.mobility_constant
+        nf = np.asarray(self.n.arithmeticFaceValue.value)
+        return self.mobility_constant * np.maximum(nf * (1.0 - nf), 0.0)
+
+    def update(self, inv_kr, coupling, rate):
+        """Set the coefficients from the latest iterates (numpy arrays)."""
+        n = np.asarray(self.n.value)
+        old = np.asarray(self.n.old.value)
+        w = self.well
+        if self.scheme == "convex-split":
+            c = w.convex_curvature(n)
+            explicit = w.convex_derivative(n) - c * n + w.concave_derivative(old)
+        elif self.scheme == "stabilized":
+            c = self.stabilization
+            explicit = w.derivative(old) - c * old
+        else:
+            c = 0.0
+            explicit = w.derivative(old)
+        self.curvature.setValue(c)
+        self.rhs_mu.setValue(coupling + explicit)
+        self.inv_kr.setValue(inv_kr)
+        self.rate.setValue(self.theta * rate)
+        self.rhs_n.setValue(self.source + self.explicit)
+        if self.mobility_law != "constant":
+            self.mobility.setValue(self.theta * self.face_mobility())
+
+    def sweep(self, dt):
+        before = np.array(self.n.value)
+        t0 = time.perf_counter()
+        s0 = self.solver.solve_seconds
+        self.equation.sweep(dt=dt, solver=self.solver)
+        total = time.perf_counter() - t0
+        solve = self.solver.solve_seconds - s0
+        after = np.asarray(self.n.value)
+        if not (np.all(np.isfinite(after)) and np.all(np.isfinite(self.psi.value))):
+            raise SolverFailure(f"non-finite values in species {self.name}")
+        return float(np.max(np.abs(after - before))), total - solve, solve
+
+    def accept(self):
+        self.n.updateOld()
+        self.psi_accepted = np.array(self.psi.value)
+
+    def reject(self):
+        self.n.setValue(self.n.old.value)
+        self.psi.setValue(self.psi_accepted)
+
+    def set_value(self, value, psi=None):
+        self.n.setValue(value)
+        self.n.updateOld()
+        if psi is not None:
+            self.psi.setValue(psi)
+        self.psi_accepted = np.array(self.psi.value)
+
+
+def _cell_array(value, n_cells, what):
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        return np.full(n_cells, float(a))
+    if a.shape != (n_cells,):
+        raise ValueError(f"{what}: expected a scalar or {n_cells} cell values, got shape {a.shape}")
+    return a
+
+
+# ---------------------------------------------------------------- the two species
+class SpeciesSolver:
+    r"""ξ and ζ as FiPy (n, ψ = K_r μ) pairs with kinetics, K_r and a given thickness stretch φ.
+
+    Parameters
+    ----------
+    mesh : MembraneMesh or fipy mesh
+    physics : fipy_rafts.scene.Physics
+        Uses ``couplings`` (w_ξ, w_ζ), ``epsilon``, ``gamma``, ``mobility_xi/zeta``,
+        ``mobility_law``, ``decay_xi/zeta``, ``inhibition_xi``, ``activation_zeta``, ``density_ratio``.
+    xi0, zeta0 : float or cell array
+        Initial fractions.
+    include_zeta : bool or None
+        Solve ζ (default ``physics.include_zeta``); if false ζ stays at ``zeta0``.
+    linear_solver : {"lu", "gmres"}
+    scheme : {"convex-split", "stabilized", "explicit"}
+        Time discretisation of f′ (module docstring).
+    stabilization : float or None
+        S of the stabilised scheme.
+    reference : (float, float) or None
+        n_i⁰ of Δn_i = n_i − n_i⁰ in W and in the coupling energy; default the means of (xi0, zeta0).
+    kr_reference : (float, float) or None
+        The fractions at which K_r = 1 (s⁰ = ξ⁰ + ζ⁰); default ``reference``.
+    reactions : bool
+        False drops Γ_i (pure Cahn–Hilliard with K_r).
+
+    Notes
+    -----
+    :meth:`solve_step` always works from the stored old state and may be called repeatedly within a
+    step (the stepper's coupling iterations); :meth:`accept` makes the new state the old one,
+    :meth:`reject` restores it.
+    """
+
+    def __init__(self, mesh, physics, *, xi0, zeta0, include_zeta=None, linear_solver="lu",
+                 scheme="convex-split", stabilization=None, reference=None, kr_reference=None,
+                 reactions=True, mobility_law=None, solver_tolerance=1e-12, theta=1.0, alpha0=0.0,
+                 phi0=1.0):
+        self.mesh = mesh
+        self.fmesh = fm = _fipy_mesh(mesh)
+        self.physics = p = physics
+        self.n_cells = nc = fm.numberOfCells
+        self.cell_areas = np.asarray(fm.cellVolumes)
+        self.include_zeta = p.include_zeta if include_zeta is None else bool(include_zeta)
+        self.scheme = scheme
+        self.linear_solver = linear_solver
+        self.reactions = bool(reactions)
+        xi0 = _cell_array(xi0, nc, "xi0")
+        zeta0 = _cell_array(zeta0, nc, "zeta0")
+        area = self.cell_areas.sum()
+        if reference is None:
+            reference = (float(xi0 @ self.cell_areas / area), float(zeta0 @ self.cell_areas / area))
+        self.reference = tuple(float(x) for x in reference)
+        self.kr_reference = self.reference if kr_reference is None else tuple(float(x) for x in kr_reference)
+        self.couplings = tuple(float(w) for w in p.couplings)
+        self.well = DoubleWell.from_epsilon(p.epsilon)
+        self.gradient = float(p.gamma)
+        law = p.mobility_law if mobility_law is None else mobility_law
+        if not 0.5 <= float(theta) <= 1.0:
+            raise ValueError(f"theta: must lie in [0.5, 1], got {theta}")
+        self.theta = float(theta)
+        self._operator = _TwoPointOperator(fm)
+
+        self.phi = _cell_array(phi0, nc, "phi0")
+        self.alpha = _cell_array(alpha0, nc, "alpha0")
+        self._alpha_old = np.array(self.alpha)
+        xi = CellVariable(mesh=fm, name="xi", value=xi0, hasOld=True)
+        zeta = CellVariable(mesh=fm, name="zeta", value=zeta0, hasOld=self.include_zeta)
+        self._xi_pair = _Pair(xi, self.well, self.gradient, p.mobility_xi, law, scheme, stabilization,
+                              make_linear_solver(linear_solver, solver_tolerance), self.theta)
+        self._zeta_pair = None
+        self._zeta_fixed = zeta
+        if self.include_zeta:
+            self._zeta_pair = _Pair(zeta, self.well, self.gradient, p.mobility_zeta, law, scheme,
+                                    stabilization, make_linear_solver(linear_solver, solver_tolerance),
+                                    self.theta)
+        self._initialise_psi()
+        self._update_explicit()
+
+    def _rates(self, xi, zeta, alpha):
+        """Reaction rates r_i (Γ_i = r_i n_i)."""
+        p = self.physics
+        if not self.reactions:
+            return 0.0, 0.0
+        return alpha - p.decay_xi - p.inhibition_xi * zeta, -p.decay_zeta + p.activation_zeta * xi
+
+    def _inverse_kr(self, xi, zeta):
+        r1 = self.physics.density_ratio - 1.0
+        s0 = self.kr_reference[0] + self.kr_reference[1]
+        return (1.0 + r1 * (xi + zeta)) / (1.0 + r1 * s0)
+
+    def _initialise_psi(self):
+        """ψ_i = K_r μ_i of the current state (consistent start for the θ-scheme, good first guess)."""
+        kr = self.kr()
+        phi = self.phi
+        for pair, w in zip(self._pairs(), self.couplings):
+            n = np.asarray(pair.n.value)
+            mu = -w * (phi - 1.0) + self.well.derivative(n) - self.gradient * self._operator.divergence(n)
+            pair.psi.setValue(kr * mu)
+            pair.psi_accepted = np.array(pair.psi.value)
+
+    def _update_explicit(self):
+        """(1 − θ)[∇·(M∇ψ) + r n] of the old (= current, just accepted) state."""
+        if self.theta == 1.0:
+            return
+        xi, zeta = np.asarray(self.xi.value), np.asarray(self.zeta.value)
+        rates = self._rates(xi, zeta, self._alpha_old)
+        for pair, rate in zip(self._pairs(), rates):
+            transport = self._operator.divergence(pair.psi.value, pair.face_mobility())
+            pair.explicit = (1.0 - self.theta) * (transport + rate * np.asarray(pair.n.value))
+
+    # ------------------------------------------------------------ state
+    @property
+    def xi(self) -> CellVariable:
+        return self._xi_pair.n
+
+    @property
+    def zeta(self) -> CellVariable:
+        return self._zeta_pair.n if self._zeta_pair is not None else self._zeta_fixed
+
+    def _pairs(self):
+        return [self._xi_pair] + ([self._zeta_pair] if self._zeta_pair is not None else [])
+
+    def state(self) -> dict:
+        """Copies of the current fields: xi, zeta, psi_xi (, psi_zeta)."""
+        out = {"xi": np.array(self.xi.value), "zeta": np.array(self.zeta.value),
+               "psi_xi": np.array(self._xi_pair.psi.value), "alpha": np.array(self._alpha_old)}
+        if self._zeta_pair is not None:
+            out["psi_zeta"] = np.array(self._zeta_pair.psi.value)
+        return out
+
+    def set_state(self, state: dict):
+        """Set current and old state (e.g. from a checkpoint); ψ is optional."""
+        self._xi_pair.set_value(_cell_array(state["xi"], self.n_cells, "xi"), state.get("psi_xi"))
+        zeta = _cell_array(state["zeta"], self.n_cells, "zeta")
+        if self._zeta_pair is not None:
+            self._zeta_pair.set_value(zeta, state.get("psi_zeta"))
+        else:
+            self._zeta_fixed.setValue(zeta)
+        if state.get("psi_xi") is None:
+            self._initialise_psi()
+        if "alpha" in state:
+            self._alpha_old = _cell_array(state["alpha"], self.n_cells, "alpha")
+        self._update_explicit()
+
+    def accept(self):
+        """The new state becomes the old state."""
+        for pair in self._pairs():
+            pair.accept()
+        self._alpha_old = np.array(self.alpha)
+        self._update_explicit()
+
+    def reject(self):
+        """Restore the old state (discard the iterates of this step)."""
+        for pair in self._pairs():
+            pair.reject()
+
+    # ------------------------------------------------------------ stepping
+    def set_sources(self, xi=None, zeta=None):
+        """Extra source terms S_i (cell arrays, 1/s) added to ∂n_i/∂t (manufactured solutions)."""
+        if xi is not None:
+            self._xi_pair.source = _cell_array(xi, self.n_cells, "source xi")
+        if zeta is not None and self._zeta_pair is not None:
+            self._zeta_pair.source = _cell_array(zeta, self.n_cells, "source zeta")
+
+    def solve_step(self, dt, alpha_new=0.0, phi=1.0, sweeps=1, tolerance=None) -> dict:
+        r"""Advance from the stored old state to t_old + dt (without accepting).
+
+        Parameters
+        ----------
+        dt : float
+        alpha_new : float or cell array
+            α_ξ at the new time (backward Euler).
+        phi : float or cell array
+            Thickness stretch at the new time.
+        sweeps : int
+            Maximum number of block Gauss–Seidel sweeps (each: one coupled (n, ψ) LU solve per species).
+        tolerance : float or None
+            Stop early when max |Δn| between two sweeps ≤ tolerance (None: exactly ``sweeps`` sweeps).
+
+        Returns
+        -------
+        dict
+            ``sweeps``, ``change`` (max |Δn| of the last sweep), ``prepare_seconds`` (FiPy matrix
+            assembly), ``solve_seconds`` (linear solves), ``converged``.
+        """
+        self.alpha = _cell_array(alpha_new, self.n_cells, "alpha")
+        self.phi = _cell_array(phi, self.n_cells, "phi")
+        prep = solve = 0.0
+        change = np.inf
+        done = 0
+        for done in range(1, int(sweeps) + 1):
+            change = 0.0
+            for index, pair in enumerate(self._pairs()):
+                t0 = time.perf_counter()
+                xi, zeta = np.asarray(self.xi.value), np.asarray(self.zeta.value)
+                pair.update(self._inverse_kr(xi, zeta), -self.couplings[index] * (self.phi - 1.0),
+                            self._rates(xi, zeta, self.alpha)[index])
+                prep += time.perf_counter() - t0
+                c, tp, ts = pair.sweep(dt)
+                change = max(change, c)
+                prep += tp
+                solve += ts
+            if tolerance is not None and change <= tolerance:
+                break
+        converged = tolerance is None or change <= tolerance
+        return {"sweeps": done, "change": change, "prepare_seconds": prep, "solve_seconds": solve,
+                "converged": bool(converged)}
+
+    # ------------------------------------------------------------ coupling outputs
+    def kr(self) -> np.ndarray:
+        """K_r(ξ, ζ) at the cells (current iterate)."""
+        return remodelling_jacobian(np.asarray(self.xi.value), np.asarray(self.zeta.value),
+                                    self.physics.density_ratio, *self.kr_reference)
+
+    def thickening_source(self) -> np.ndarray:
+        """W = Σ_i w_i (n_i − n_i⁰) at the cells (for the mechanics)."""
+        w_xi, w_zeta = self.couplings
+        return (w_xi * (np.asarray(self.xi.value) - self.reference[0])
+                + w_zeta * (np.asarray(self.zeta.value) - self.reference[1]))
+
+    def free_energy(self, phi=1.0) -> dict:
+        """Chemical, gradient, coupling and total free energy (module docstring), MPa·µm²."""
+        phi = _cell_array(phi, self.n_cells, "phi")
+        fields = [np.asarray(self.xi.value), np.asarray(self.zeta.value)]
+        a = self.cell_areas
+        chem = sum(float(a @ self.well.energy(v)) for v in fields)
+        grad = sum(discrete_gradient_energy(self.fmesh, v, self.gradient) for v in fields)
+        w = self.couplings
+        coup = -float(a @ ((phi - 1.0) * sum(w[i] * (fields[i] - self.reference[i]) for i in range(2))))
+        return {"free_energy_chemical": chem, "free_energy_gradient": grad,
+                "free_energy_coupling": coup, "free_energy_total": chem + grad + coup}
+
+    def diagnostics(self, phi=1.0) -> dict:
+        """Totals (∫ n dA), min/max of each species and the free energy, as a flat dict."""
+        a = self.cell_areas
+        xi, zeta = np.asarray(self.xi.value), np.asarray(self.zeta.value)
+        out = {"total_xi": float(a @ xi), "total_zeta": float(a @ zeta),
+               "min_xi": float(xi.min()), "max_xi": float(xi.max()),
+               "min_zeta": float(zeta.min()), "max_zeta": float(zeta.max())}
+        out.update(self.free_energy(phi))
+        return out
