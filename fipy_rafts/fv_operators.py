@@ -1,0 +1,252 @@
+"""Sparse finite-volume gradient operators on a FiPy triangle mesh (private helper of :mod:`mechanics`).
+
+All operators act on a *scalar* field sampled at the "points" of the mesh::
+
+    v = [v_cells (n_cells), v_rim (n_boundary_faces)]
+
+i.e. the cell-centred values followed by one value per boundary face (at the
+face centre).  The displacement solver applies them to each component of u.
+Geometry comes from FiPy's mesh: ``cellCenters`` (the centroids, checked),
+``faceCenters``, ``faceNormals`` (oriented from ``faceCellIDs[0]`` to
+``faceCellIDs[1]``, outward on the boundary), ``_faceAreas`` and
+``faceCellIDs``.
+
+Cell gradient (least squares, weights 1/|d|²)
+    For cell P with neighbour points Q_j (the adjacent cell centre across an
+    interior face, the face centre across a boundary face), d_j = x_Q − x_P::
+
+        g_P = M⁻¹ Σ_j w_j d_j (v_Qj − v_P),   M = Σ_j w_j d_j d_jᵀ,   w_j = |d_j|⁻²
+
+    exact for linear v; first-order accurate on irregular triangles.  Boundary
+    values enter, so the gradient of a boundary cell is consistent with the
+    boundary unknowns.
+
+Face gradient (second order on interior faces; "over-relaxed" correction)
+    With P = faceCellIDs[0], Q the other point, d = x_Q − x_P, n̂ the unit face
+    normal, ḡ = (1 − α) g_P + α g_Q the gradient interpolated to the face along
+    d (α = (x_f − x_P)·d/|d|², α = 0 on boundary faces)::
+
+        ∇v_f = ḡ + [(v_Q − v_P) − ḡ·d] n̂/(n̂·d)
+
+    The component along d is the exact two-point difference, ∇v_f·d = v_Q − v_P;
+    the tangential part (along n̂⊥) is ḡ.  On a boundary face the same formula
+    with Q = the face point gives a one-sided normal derivative whose
+    truncation error is absorbed by the boundary unknown (the traction
+    equation is imposed on ∇v_f itself).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["FVGeometry", "fv_geometry", "cell_gradient_operators", "face_gradient_operators"]
+
+
+@dataclasses.dataclass
+class FVGeometry:
+    """Plain-array geometry of a FiPy 2D mesh, as used by the operators.
+
+    Attributes
+    ----------
+    cell_centers : (n_cells, 2)
+    cell_areas : (n_cells,)
+    face_centers, face_normals : (n_faces, 2)   unit normals, P → Q / outward
+    face_areas : (n_faces,)                      edge lengths
+    face_cells : (2, n_faces)                    P, Q cell ids (Q = −1 on the boundary)
+    boundary_faces : (n_b,) int                  face ids of the boundary faces
+    boundary_index : (n_faces,) int              position of a face in boundary_faces, −1 inside
+    point_of_face_neighbour : (n_faces,) int     Q as a point index (cell id or n_cells + rim index)
+    """
+    cell_centers: np.ndarray
+    cell_areas: np.ndarray
+    face_centers: np.ndarray
+    face_normals: np.ndarray
+    face_areas: np.ndarray
+    face_cells: np.ndarray
+    boundary_faces: np.ndarray
+    boundary_index: np.ndarray
+    point_of_face_neighbour: np.ndarray
+    cell_faces: np.ndarray
+    face_vertices: np.ndarray
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.cell_areas)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.face_areas)
+
+    @property
+    def n_boundary(self) -> int:
+        return len(self.boundary_faces)
+
+    @property
+    def n_points(self) -> int:
+        return self.n_cells + self.n_boundary
+
+    @property
+    def point_coordinates(self) -> np.ndarray:
+        return np.concatenate([self.cell_centers, self.face_centers[self.boundary_faces]])
+
+
+def fv_geometry(fipy_mesh) -> FVGeometry:
+    """Extract the geometry of a FiPy ``Mesh2D`` as plain arrays (see :class:`FVGeometry`)."""
+    m = fipy_mesh
+    face_cells = np.asarray(m.faceCellIDs.filled(-1)).astype(np.int64)
+    cell_centers = np.asarray(m.cellCenters).T.copy()
+    face_centers = np.asarray(m.faceCenters).T.copy()
+    normals = np.asarray(m.faceNormals).T.copy()
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    face_areas = np.asarray(m._faceAreas).copy()
+    n_cells = cell_centers.shape[0]
+    boundary = np.flatnonzero(face_cells[1] < 0)
+    # orient normals P -> Q (FiPy already does; enforce it, it costs nothing)
+    other = np.where(face_cells[1] >= 0, face_cells[1], 0)
+    d = np.where((face_cells[1] >= 0)[:, None], cell_centers[other], face_centers) - cell_centers[face_cells[0]]
+    flip = np.einsum("ij,ij->i", d, normals) < 0
+    normals[flip] *= -1
+    boundary_index = -np.ones(len(face_areas), dtype=np.int64)
+    boundary_index[boundary] = np.arange(len(boundary))
+    q = face_cells[1].copy()
+    q[boundary] = n_cells + np.arange(len(boundary))
+    cell_faces = np.asarray(m.cellFaceIDs).T.astype(np.int64)
+    face_vertices = np.asarray(m.faceVertexIDs).T.astype(np.int64)
+    return FVGeometry(cell_centers, np.asarray(m.cellVolumes).copy(), face_centers, normals, face_areas,
+                      face_cells, boundary, boundary_index, q, cell_faces, face_vertices)
+
+
+def rim_tangential_derivative(geo: FVGeometry, max_turn_deg: float = 30.0):
+    """Derivative along the boundary at each boundary-face centre, from the boundary values.
+
+    Returns (D, t, ok): D a sparse (n_b × n_points) matrix with D v ≈ ∂v/∂t at
+    the face centres, t the unit tangents (n_b, 2), ok a mask of the faces where
+    the stencil applies.  Three-point differentiation through the neighbouring
+    face centres, with weights exact for linear fields::
+
+        ∂v/∂t ≈ w₋ v₋ + w₀ v₀ + w₊ v₊,   w₋ d₋ + w₊ d₊ = t,   w₀ = −w₋ − w₊
+
+    (d± the vectors to the neighbours).  On a circular arc these are the weights
+    of quadratic differentiation along the arc, −b/(a(a+b)), (b−a)/(ab),
+    a/(b(a+b)) for neighbours at arclengths −a, +b: second order.  On a
+    straight rim the quadratic weights are used directly.  Where the rim turns by more than ``max_turn_deg`` between
+    neighbouring faces (corners), ``ok`` is False and the caller keeps the cell
+    gradient.
+    """
+    bf = geo.boundary_faces
+    nb = len(bf)
+    verts = geo.face_vertices[bf]                      # (n_b, 2)
+    # vertex -> the two boundary faces using it
+    flat = verts.ravel()
+    order = np.argsort(flat, kind="stable")
+    sorted_v = flat[order]
+    if np.any(sorted_v[0::2] != sorted_v[1::2]):
+        raise ValueError("boundary is not a set of closed curves (a vertex is not shared by two rim faces)")
+    pair_faces = (order // 2).reshape(-1, 2)           # rim indices sharing vertex sorted_v[0::2]
+    n = geo.face_normals[bf]
+    t = np.stack([-n[:, 1], n[:, 0]], axis=1)           # counter-clockwise tangent for outward n
+    xc = geo.face_centers[bf]
+    nbr = -np.ones((nb, 2), dtype=np.int64)
+    for a_, b_ in pair_faces:
+        for me, other in ((a_, b_), (b_, a_)):
+            side = 1 if np.dot(xc[other] - xc[me], t[me]) > 0 else 0
+            nbr[me, side] = other
+    ok = np.all(nbr >= 0, axis=1)
+    minus, plus = nbr[:, 0], nbr[:, 1]
+    minus = np.where(ok, minus, 0)
+    plus = np.where(ok, plus, 0)
+    dm = xc[minus] - xc
+    dp = xc[plus] - xc
+    a = np.linalg.norm(dm, axis=1)
+    b = np.linalg.norm(dp, axis=1)
+    cos_turn = np.minimum(np.einsum("ij,ij->i", t, t[minus]), np.einsum("ij,ij->i", t, t[plus]))
+    ok &= cos_turn > np.cos(np.radians(max_turn_deg))
+    a = np.where(ok, a, 1.0)
+    b = np.where(ok, b, 1.0)
+    # exact for linear fields: w₋ d₋ + w₊ d₊ = t, w₀ = −w₋ − w₊ (equals the quadratic weights on an arc)
+    cross = dm[:, 0] * dp[:, 1] - dm[:, 1] * dp[:, 0]
+    curved = np.abs(cross) > 1e-8 * a * b
+    safe = np.where(curved, cross, 1.0)
+    wm_c = (t[:, 0] * dp[:, 1] - t[:, 1] * dp[:, 0]) / safe
+    wp_c = (dm[:, 0] * t[:, 1] - dm[:, 1] * t[:, 0]) / safe
+    # straight rim: quadratic differentiation along the line
+    wm_s, wp_s = -b / (a * (a + b)), a / (b * (a + b))
+    wm = np.where(curved, wm_c, wm_s)
+    wp = np.where(curved, wp_c, wp_s)
+    w0 = -wm - wp
+    nc = geo.n_cells
+    rows = np.repeat(np.arange(nb), 3)
+    cols = nc + np.stack([minus, np.arange(nb), plus], axis=1).ravel()
+    vals = (np.stack([wm, w0, wp], axis=1) * ok[:, None]).ravel()
+    D = sp.csr_matrix((vals, (rows, cols)), shape=(nb, geo.n_points))
+    return D, t, ok
+
+
+def cell_gradient_operators(geo: FVGeometry):
+    """Least-squares cell gradient, as two sparse (n_cells × n_points) matrices (∂/∂x, ∂/∂y)."""
+    nc = geo.n_cells
+    P = geo.face_cells[0]
+    Q = geo.point_of_face_neighbour
+    xp = geo.point_coordinates
+    # each face contributes a neighbour to P, and (if interior) P as a neighbour to Q
+    interior = geo.face_cells[1] >= 0
+    owner = np.concatenate([P, geo.face_cells[1][interior]])
+    nbr = np.concatenate([Q, P[interior]])
+    d = xp[nbr] - xp[owner]
+    w = 1.0 / np.einsum("ij,ij->i", d, d)
+    M = np.zeros((nc, 2, 2))
+    np.add.at(M, owner, w[:, None, None] * d[:, :, None] * d[:, None, :])
+    Minv = np.linalg.inv(M)
+    coef = np.einsum("nij,nj->ni", Minv[owner], w[:, None] * d)     # (n_pairs, 2)
+    ops = []
+    for axis in range(2):
+        rows = np.concatenate([owner, owner])
+        cols = np.concatenate([nbr, owner])
+        vals = np.concatenate([coef[:, axis], -coef[:, axis]])
+        ops.append(sp.csr_matrix((vals, (rows, cols)), shape=(nc, geo.n_points)))
+    return ops[0], ops[1]
+
+
+def face_gradient_operators(geo: FVGeometry, cell_grad=None, rim_tangential=True):
+    """Face gradient ∇v_f on every face, as two sparse (n_faces × n_points) matrices.
+
+    See the module docstring for the formula.  ``cell_grad`` defaults to
+    :func:`cell_gradient_operators`.  With ``rim_tangential`` the tangential
+    part on boundary faces is the derivative along the rim from the boundary
+    values (:func:`rim_tangential_derivative`) instead of the owner cell's
+    first-order gradient, ḡ_b = (∂v/∂t) t (only ḡ·t matters on a boundary face).
+    """
+    gx, gy = cell_gradient_operators(geo) if cell_grad is None else cell_grad
+    nf = geo.n_faces
+    P = geo.face_cells[0]
+    Qp = geo.point_of_face_neighbour
+    interior = geo.face_cells[1] >= 0
+    Qc = np.where(interior, geo.face_cells[1], P)
+    xq = geo.point_coordinates[Qp]
+    d = xq - geo.cell_centers[P]
+    alpha = np.where(interior, np.einsum("ij,ij->i", geo.face_centers - geo.cell_centers[P], d)
+                     / np.einsum("ij,ij->i", d, d), 0.0)
+    n = geo.face_normals
+    k = n / np.einsum("ij,ij->i", n, d)[:, None]
+    sel_P = sp.csr_matrix((np.ones(nf), (np.arange(nf), P)), shape=(nf, geo.n_cells))
+    sel_Q = sp.csr_matrix((np.ones(nf), (np.arange(nf), Qc)), shape=(nf, geo.n_cells))
+    interp = sp.diags(1.0 - alpha) @ sel_P + sp.diags(alpha) @ sel_Q
+    gbar = [interp @ gx, interp @ gy]
+    if rim_tangential:
+        D, t, ok = rim_tangential_derivative(geo)
+        rows = geo.boundary_faces[ok]
+        keep = np.ones(nf)
+        keep[rows] = 0.0
+        place = sp.csr_matrix((np.ones(ok.sum()), (rows, np.flatnonzero(ok))), shape=(nf, geo.n_boundary))
+        gbar = [sp.diags(keep) @ gbar[a] + place @ (sp.diags(t[:, a]) @ D) for a in range(2)]
+    diff = sp.csr_matrix((np.concatenate([np.ones(nf), -np.ones(nf)]),
+                          (np.concatenate([np.arange(nf)] * 2), np.concatenate([Qp, P]))),
+                         shape=(nf, geo.n_points))
+    ops = []
+    for a in range(2):
+        op = gbar[a] - sp.diags(k[:, a] * d[:, 0]) @ gbar[0] - sp.diags(k[:, a] * d[:, 1]) @ gbar[1] \
+            + sp.diags(k[:, a]) @ diff
+        ops.append(op.tocsr())
+    return ops[0], ops[1]
