@@ -41,7 +41,8 @@ import dataclasses
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["FVGeometry", "fv_geometry", "cell_gradient_operators", "face_gradient_operators"]
+__all__ = ["FVGeometry", "fv_geometry", "cell_gradient_operators", "face_gradient_operators",
+           "face_normal_difference_operators", "rim_tangential_derivative"]
 
 
 @dataclasses.dataclass
@@ -250,3 +251,66 @@ def face_gradient_operators(geo: FVGeometry, cell_grad=None, rim_tangential=True
             + sp.diags(k[:, a]) @ diff
         ops.append(op.tocsr())
     return ops[0], ops[1]
+
+
+def face_normal_difference_operators(geo: FVGeometry):
+    """Compact face gradient (v_Q − v_P) n̂/(n̂·d): the two-point part of :func:`face_gradient_operators`.
+
+    Couples face neighbours only; used to build the compact preconditioning
+    Jacobian (the tangential, least-squares part is left to the Krylov solver).
+    """
+    nf = geo.n_faces
+    P = geo.face_cells[0]
+    Qp = geo.point_of_face_neighbour
+    d = geo.point_coordinates[Qp] - geo.cell_centers[P]
+    n = geo.face_normals
+    k = n / np.einsum("ij,ij->i", n, d)[:, None]
+    diff = sp.csr_matrix((np.concatenate([np.ones(nf), -np.ones(nf)]),
+                          (np.concatenate([np.arange(nf)] * 2), np.concatenate([Qp, P]))),
+                         shape=(nf, geo.n_points))
+    return (sp.diags(k[:, 0]) @ diff).tocsr(), (sp.diags(k[:, 1]) @ diff).tocsr()
+
+
+def nested_dissection_order(coords, graph, leaf_size=64):
+    """Geometric nested-dissection ordering of the points of a sparse graph.
+
+    Recursively split the point set at the median of its longer coordinate
+    extent; the points of the lower half that touch the upper half form the
+    separator, ordered after both halves.  For 2D meshes this gives the
+    O(n log n) fill of nested dissection without METIS.
+
+    Parameters
+    ----------
+    coords : (n, 2)
+    graph : sparse (n, n), symmetric pattern of the coupling between points
+    """
+    n = len(coords)
+    graph = sp.csr_matrix(graph)
+    pieces = []
+    stack = [(np.arange(n), None)]
+    # explicit stack emulating post-order: a (None, separator) entry emits the separator
+    while stack:
+        idx, sep = stack.pop()
+        if idx is None:
+            pieces.append(sep)
+            continue
+        if len(idx) <= leaf_size:
+            pieces.append(idx)
+            continue
+        c = coords[idx]
+        axis = int(np.argmax(np.ptp(c, axis=0)))
+        lower = c[:, axis] <= np.median(c[:, axis])
+        left, right = idx[lower], idx[~lower]
+        if len(left) == 0 or len(right) == 0:
+            pieces.append(idx)
+            continue
+        in_right = np.zeros(n)
+        in_right[right] = 1.0
+        touch = (graph[left] @ in_right) > 0
+        # post-order: left, right, then separator (stack is LIFO)
+        stack.append((None, left[touch]))
+        stack.append((right, None))
+        stack.append((left[~touch], None))
+    order = np.concatenate(pieces)
+    assert len(order) == n
+    return order

@@ -98,7 +98,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .fv_operators import FVGeometry, face_gradient_operators, fv_geometry
+from .fv_operators import (FVGeometry, face_gradient_operators, face_normal_difference_operators, fv_geometry,
+                           nested_dissection_order)
 
 log = logging.getLogger(__name__)
 
@@ -268,6 +269,7 @@ class MechanicsResult:
     multipliers : (3,)  Lagrange multipliers (force/area, force/area, torque/area scale)
     state : (2 n_points + 3,)  the full Newton vector (cells, rim faces, multipliers)
     seconds : float  wall time of the solve
+    timings : dict  seconds spent in residual/Jacobian assembly ("assembly") and LU ("factor", "solve")
     """
     u: np.ndarray
     u_boundary: np.ndarray
@@ -284,6 +286,7 @@ class MechanicsResult:
     multipliers: np.ndarray
     state: np.ndarray
     seconds: float = 0.0
+    timings: dict = dataclasses.field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- bordered linear solve
@@ -301,22 +304,30 @@ class _BorderedLU:
         dx = Y_b + σ Y_E μ − Y_C dλ,   μ = Eᵀ dx,   C dx = b2
     """
 
-    def __init__(self, J, C, pins, ordering="symmetric"):
+    def __init__(self, J, C, pins, ordering="symmetric", refine=True, perm=None):
         n = J.shape[0]
+        self.refine = refine
+        self.perm = perm
         diag = np.abs(J.diagonal())
         self.sigma = sigma = float(diag.mean())
         E = sp.csc_matrix((np.ones(3), (pins, np.arange(3))), shape=(n, 3))
         A = (J + sigma * (E @ E.T)).tocsc()
-        if ordering == "symmetric":
+        self.A = A
+        if ordering == "nd":
+            # factor A[perm][:, perm] in the given (nested-dissection) order
+            self.lu = spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.1,
+                                options=dict(SymmetricMode=True))
+            self.inv = np.empty_like(perm)
+            self.inv[perm] = np.arange(n)
+        elif ordering == "symmetric":
             self.lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
                                 options=dict(SymmetricMode=True))
         else:
             self.lu = spla.splu(A, permc_spec="COLAMD")
-        self.A = A
         self.C = C
         self.pins = pins
-        self.YE = self.lu.solve(E.toarray())
-        self.YC = self.lu.solve(C.T.toarray())
+        self.YE = self._lu_solve(E.toarray())
+        self.YC = self._lu_solve(C.T.toarray())
         M = np.zeros((6, 6))
         M[:3, :3] = np.eye(3) - sigma * self.YE[pins]
         M[:3, 3:] = self.YC[pins]
@@ -324,10 +335,16 @@ class _BorderedLU:
         M[3:, 3:] = -(C @ self.YC)
         self.M = M
 
+    def _lu_solve(self, b):
+        if self.perm is None:
+            return self.lu.solve(b)
+        return self.lu.solve(b[self.perm])[self.inv]
+
     def _solveA(self, b):
-        y = self.lu.solve(b)
-        # one step of iterative refinement (cheap: triangular solves)
-        y += self.lu.solve(b - self.A @ y)
+        y = self._lu_solve(b)
+        if self.refine:
+            # one step of iterative refinement (cheap: triangular solves)
+            y += self._lu_solve(b - self.A @ y)
         return y
 
     def solve(self, rhs):
@@ -364,14 +381,21 @@ class MechanicsSolver:
         b per reference area (MPa/µm), for manufactured solutions.
     boundary_traction : (n_b, 2) or None
         Extra dead traction t_extra per reference length (MPa) on the rim faces.
-    ordering : {"symmetric", "colamd"}
-        Sparse LU flavour: "symmetric" = SuperLU symmetric mode (MMD on AᵀA + A, diagonal
-        pivots preferred, threshold 0.1), "colamd" = COLAMD with partial pivoting.
+    linear_solver : {"lu", "gmres"}
+        "lu": bordered sparse LU of the exact Jacobian each Newton iteration.  "gmres": GMRES on
+        the exact Jacobian, right-preconditioned by the LU of the compact Jacobian (face-neighbour
+        stencil: two-point normal part of the face gradients only; Cardiff et al. 2025), forcing term
+        min(1e-2, ‖R‖/S), falling back to LU if GMRES stalls.
+    ordering : {"nd", "symmetric", "colamd"}
+        Sparse LU flavour: "nd" = geometric nested dissection of the points
+        (:func:`~fipy_rafts.fv_operators.nested_dissection_order`, both components of a point
+        together) in SuperLU symmetric mode; "symmetric" = SuperLU symmetric mode with MMD on
+        Aᵀ + A; both prefer diagonal pivots (threshold 0.1); "colamd" = COLAMD with partial pivoting.
     """
 
     def __init__(self, mesh, shear_modulus, outer_pressure, viscosity_law=None, *, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
-                 ordering="symmetric"):
+                 linear_solver="lu", ordering="nd"):
         self.mesh = mesh
         fmesh = getattr(mesh, "fipy", mesh)
         self.geo: FVGeometry = fv_geometry(fmesh)
@@ -381,13 +405,18 @@ class MechanicsSolver:
         self.law = viscosity_law
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
-        if ordering not in ("symmetric", "colamd"):
-            raise ValueError(f"ordering must be 'symmetric' or 'colamd', got {ordering!r}")
+        if ordering not in ("nd", "symmetric", "colamd"):
+            raise ValueError(f"ordering must be 'nd', 'symmetric' or 'colamd', got {ordering!r}")
+        self._perm = None
         self.ordering = ordering
+        if linear_solver not in ("lu", "gmres"):
+            raise ValueError(f"linear_solver must be 'lu' or 'gmres', got {linear_solver!r}")
+        self.linear_solver = linear_solver
         self.body_force = None if body_force is None else np.asarray(body_force, dtype=float).reshape(g.n_cells, 2)
         self.boundary_traction = (None if boundary_traction is None
                                   else np.asarray(boundary_traction, dtype=float).reshape(g.n_boundary, 2))
         self.Gx, self.Gy = face_gradient_operators(g)
+        self._Gn = face_normal_difference_operators(g)
         nf, nc, nb, npt = g.n_faces, g.n_cells, g.n_boundary, g.n_points
         self.n_unknowns = 2 * npt + 3
         # signed divergence: cell P gets +flux, cell Q (interior) −flux
@@ -529,16 +558,9 @@ class MechanicsSolver:
         cofb = _cof(F[bf])
         Bb = B[bf] + (self.rim_lengths * T / Jb)[:, None, None, None] * Nb[:, :, None, None] * cofb[:, None, :, :]
         dT_du = (self.rim_lengths * self.p_o / (self.rim_radius * Jb))[:, None] * Nb   # d T|b| / d ub_k
-        Gl = (self.Gx, self.Gy)
-        blocks = [[None, None], [None, None]]
-        for i in range(2):
-            for k in range(2):
-                face_op = sp.diags(B[:, i, k, 0]) @ Gl[0] + sp.diags(B[:, i, k, 1]) @ Gl[1]
-                rim_op = sp.diags(Bb[:, i, k, 0]) @ (self.sel_b @ Gl[0]) + sp.diags(Bb[:, i, k, 1]) @ (self.sel_b @ Gl[1])
-                rim_op = rim_op + sp.csr_matrix((-Nb[:, i] * dT_du[:, k], (np.arange(nb), nc + np.arange(nb))),
-                                                shape=(nb, npt))
-                blocks[i][k] = sp.vstack([self.div @ face_op, rim_op])
-        Juu = sp.bmat(blocks, format="csr")
+        Juu = self._assemble(B, Bb, dT_du, (self.Gx, self.Gy))
+        if self.linear_solver == "gmres":
+            info["compact"] = self._assemble(B, Bb, dT_du, self._Gn)
         # the bordered constraint rows/columns (C) are handled by _BorderedLU
         return r, Juu, info
 
@@ -553,6 +575,84 @@ class MechanicsSolver:
         if self.boundary_traction is not None:
             S += np.linalg.norm(self.boundary_traction * self.rim_lengths[:, None])
         return float(S + 1e-6 * self.G * np.linalg.norm(scale))
+
+    def _assemble(self, B, Bb, dT_du, Gl):
+        """J = [𝔻 diag(B) 𝔾 ; rim rows] for the face-gradient operators ``Gl`` (full or compact)."""
+        g = self.geo
+        nc, nb, npt = g.n_cells, g.n_boundary, g.n_points
+        Nb = self.rim_normals
+        rim_G = [self.sel_b @ G for G in Gl]
+        blocks = [[None, None], [None, None]]
+        for i in range(2):
+            for k in range(2):
+                face_op = sp.diags(B[:, i, k, 0]) @ Gl[0] + sp.diags(B[:, i, k, 1]) @ Gl[1]
+                rim_op = sp.diags(Bb[:, i, k, 0]) @ rim_G[0] + sp.diags(Bb[:, i, k, 1]) @ rim_G[1]
+                rim_op = rim_op + sp.csr_matrix((-Nb[:, i] * dT_du[:, k], (np.arange(nb), nc + np.arange(nb))),
+                                                shape=(nb, npt))
+                blocks[i][k] = sp.vstack([self.div @ face_op, rim_op])
+        return sp.bmat(blocks, format="csr")
+
+    def _permutation(self, Jac):
+        """Nested-dissection order of the unknowns (computed once: the pattern never changes)."""
+        if self.ordering != "nd":
+            return None
+        if self._perm is None:
+            npt = self.geo.n_points
+            a = abs(Jac).tocsr()
+            graph = a[:npt, :npt] + a[:npt, npt:] + a[npt:, :npt] + a[npt:, npt:]
+            graph = graph + graph.T
+            order = nested_dissection_order(self.geo.point_coordinates, graph)
+            self._perm = np.stack([order, order + npt], axis=1).ravel()
+        return self._perm
+
+    def _linear_solve(self, Jac, info, r, rel_residual, timings):
+        """Newton step: bordered sparse LU, or GMRES on the exact Jacobian preconditioned by the
+        bordered LU of the compact (two-point, face-neighbour) Jacobian."""
+        tic = time.perf_counter()
+        if self.linear_solver == "lu":
+            lu = _BorderedLU(Jac, self.C, self._pins, self.ordering, perm=self._permutation(Jac))
+            timings["factor"] += time.perf_counter() - tic
+            tic = time.perf_counter()
+            dx = -lu.solve(r)
+            timings["solve"] += time.perf_counter() - tic
+            return dx
+        pre = _BorderedLU(info["compact"], self.C, self._pins, self.ordering, refine=False,
+                          perm=self._permutation(Jac))
+        timings["factor"] += time.perf_counter() - tic
+        tic = time.perf_counter()
+        n = Jac.shape[0]
+        C = self.C
+
+        def matvec(v):
+            out = np.empty(n + 3)
+            out[:n] = Jac @ v[:n] + C.T @ v[n:]
+            out[n:] = C @ v[:n]
+            return out
+
+        Aop = spla.LinearOperator((n + 3, n + 3), matvec=matvec)
+        Mop = spla.LinearOperator((n + 3, n + 3), matvec=pre.solve)
+        # forcing term: quadratic convergence of the outer Newton, floor at the final tolerance
+        # forcing term η_k = min(1e-2, max(‖R‖/S, 0.1 tol S/‖R‖)): quadratic outer convergence, never
+        # tighter than the final tolerance needs
+        rtol = min(1e-2, max(rel_residual, 0.1 * self.tolerance / max(rel_residual, 1e-300)))
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        dx, code = spla.gmres(Aop, -r, M=Mop, rtol=rtol, atol=0.0, restart=80, maxiter=4,
+                              callback=cb, callback_type="pr_norm")
+        true = np.linalg.norm(matvec(dx) + r) / np.linalg.norm(r)
+        timings["solve"] += time.perf_counter() - tic
+        timings["krylov"] = timings.get("krylov", 0) + count[0]
+        if code != 0 or not np.isfinite(true) or true > 10 * rtol:
+            log.warning("GMRES did not reach rtol %.1e (true %.1e after %d its): direct LU for this step",
+                        rtol, true, count[0])
+            tic = time.perf_counter()
+            lu = _BorderedLU(Jac, self.C, self._pins, self.ordering, perm=self._permutation(Jac))
+            dx = -lu.solve(r)
+            timings["factor"] += time.perf_counter() - tic
+        return dx
 
     # ------------------------------------------------------------------ Newton
     def solve(self, W, Kr, dt=None, u_old=None, u_guess=None) -> MechanicsResult:
@@ -576,7 +676,10 @@ class MechanicsSolver:
         F_old = (u_old.face_F if isinstance(u_old, MechanicsResult) else self.face_F(x_old))
         x = self._state_from(u_guess) if u_guess is not None else x_old.copy()
         history = []
+        timings = {"assembly": 0.0, "factor": 0.0, "solve": 0.0}
+        tic = time.perf_counter()
         r, Jac, info = self.residual(x, W, Kr, dt, F_old, with_jacobian=True)
+        timings["assembly"] += time.perf_counter() - tic
         if r is None:
             raise MechanicsError("initial guess has J0 <= 0 on some face", history)
         S = info["force_scale"]
@@ -591,14 +694,14 @@ class MechanicsSolver:
             if it >= self.max_iterations:
                 break
             try:
-                lu = _BorderedLU(Jac, self.C, self._pins, self.ordering)
+                dx = self._linear_solve(Jac, info, r, norm, timings)
             except RuntimeError as exc:
                 raise MechanicsError(f"singular Jacobian at iteration {it} ({exc})", history) from exc
-            dx = -lu.solve(r)
             if not np.all(np.isfinite(dx)):
                 raise MechanicsError(f"non-finite Newton step at iteration {it}", history)
             step = 1.0
             accepted = False
+            tic = time.perf_counter()
             for _ in range(30):
                 x_try = x + step * dx
                 r_try, _, info_try = self.residual(x_try, W, Kr, dt, F_old)
@@ -611,6 +714,7 @@ class MechanicsSolver:
                         accepted = True
                         break
                 step *= 0.5
+            timings["assembly"] += time.perf_counter() - tic
             it += 1
             if not accepted:
                 history.append(float("nan"))
@@ -620,11 +724,16 @@ class MechanicsSolver:
             norm = n_try
             history.append(norm)
             if norm > self.tolerance:
+                tic = time.perf_counter()
                 r, Jac, info = self.residual(x, W, Kr, dt, F_old, with_jacobian=True)
+                timings["assembly"] += time.perf_counter() - tic
             log.debug("newton %d: step %.3g rel residual %.3e", it, step, norm)
         if not converged:
             raise MechanicsError(f"no convergence in {self.max_iterations} Newton iterations", history)
-        return self._result(x, info, W, Kr, dt, it, history, time.perf_counter() - t0)
+        result = self._result(x, info, W, Kr, dt, it, history, time.perf_counter() - t0)
+        result.timings = timings
+        log.info("mechanics: %d Newton iterations, rel. residual %.2e, %.2f s", it, history[-1], result.seconds)
+        return result
 
     def _result(self, x, info, W, Kr, dt, iterations, history, seconds):
         F = info["F"]

@@ -429,3 +429,33 @@ def test_unstable_membrane_is_reported(mesh_coarse):
     solver = MechanicsSolver(mesh_coarse, 2.0 / 3.0, 0.0)
     with pytest.raises(MechanicsError):
         solver.solve(raft_spots(xc[:, 0], xc[:, 1], 3.0), 1.0)
+
+
+@pytest.mark.parametrize("linear_solver, ordering", [("lu", "symmetric"), ("lu", "colamd"), ("gmres", "nd"),
+                                                     ("gmres", "symmetric")])
+def test_linear_solver_variants_agree(mesh_coarse, linear_solver, ordering):
+    """GMRES with the compact preconditioner, and the other LU orderings, give the default solution."""
+    xc = mesh_coarse.cell_centers
+    W = raft_spots(xc[:, 0], xc[:, 1], 2.0)
+    ref_solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-4))
+    ref = ref_solver.solve(W, 1.0)
+    ref_visc = ref_solver.solve(1.1 * W, 1.0, dt=1.0, u_old=ref)
+    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-4), linear_solver=linear_solver,
+                             ordering=ordering)
+    res = solver.solve(W, 1.0)
+    visc = solver.solve(1.1 * W, 1.0, dt=1.0, u_old=res)
+    assert res.iterations <= 10 and visc.iterations <= 10
+    assert np.max(np.abs(res.u - ref.u)) <= 1e-8 * RADIUS
+    assert np.max(np.abs(visc.u - ref_visc.u)) <= 1e-8 * RADIUS
+    if linear_solver == "gmres":
+        assert res.timings["krylov"] >= res.iterations
+
+
+def test_nested_dissection_is_a_permutation(mesh_coarse):
+    from fipy_rafts.fv_operators import nested_dissection_order
+    solver = MechanicsSolver(mesh_coarse, 1.0, 0.0)
+    _, Jac, _ = solver.residual(np.zeros(solver.n_unknowns), 0.0, 1.0, with_jacobian=True)
+    perm = solver._permutation(Jac)
+    assert np.array_equal(np.sort(perm), np.arange(Jac.shape[0]))
+    order = nested_dissection_order(solver.geo.point_coordinates, abs(Jac[:solver.geo.n_points, :solver.geo.n_points]))
+    assert np.array_equal(np.sort(order), np.arange(solver.geo.n_points))

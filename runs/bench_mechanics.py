@@ -1,0 +1,101 @@
+"""Benchmark of the FV membrane mechanics: time per solve (elastic, viscous) at ≈3k, 12k, 48k cells.
+
+Run from the repository root with one thread:
+
+    OMP_NUM_THREADS=1 python runs/bench_mechanics.py [--sizes 0.25 0.125 0.0625] [--fe]
+
+Cases (E = 5 MPa, p_o = 0.8 MPa, W = four Gaussian rafts of peak 2 MPa, K_r down to 0.85):
+  elastic      equilibrium from rest
+  visc-100     one backward-Euler step, η = 100 Pa·s (1e-4 MPa·s), dt = 1 s, W raised by 10 %
+  visc-1e9     one step, η = 1e9 Pa·s (1e3 MPa·s), dt = 1 s
+  strain-4τ0   one step, strain-sensitive η0 = 100 Pa·s, τ = 4 τ0, dt = 1 s
+Prints a table (cells, unknowns, case, Newton iterations, seconds, s/iteration, share of LU) and the
+scaling exponent p of time ∝ cells^p.  ``--fe`` adds the manufactured-solution errors (FV and P1 FE on
+the same triangles, p_o = 0) and the FV observed order.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fipy_rafts.mesh import MeshSpec, build_mesh  # noqa: E402
+from fipy_rafts.mechanics import MechanicsSolver  # noqa: E402
+from fipy_rafts.viscosity import Newtonian, StrainSensitive  # noqa: E402
+
+
+def spots(x, y, amplitude):
+    centres = [(1.5, 0.5), (-2.0, 1.0), (0.3, -2.2), (3.5, -2.5)]
+    return amplitude * sum(np.exp(-((x - a) ** 2 + (y - b) ** 2) / (2 * 0.6 ** 2)) for a, b in centres)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=float, nargs="+", default=[0.25, 0.125, 0.0625])
+    ap.add_argument("--fe", action="store_true", help="also run the MMS FV vs P1 FE comparison")
+    ap.add_argument("--ordering", default="symmetric", choices=["symmetric", "colamd"])
+    args = ap.parse_args()
+    rows = []
+    print(f"{'cells':>7} {'unknowns':>9} {'case':<11} {'iters':>5} {'seconds':>8} {'s/iter':>7} "
+          f"{'LU %':>5} {'max phi':>8} {'worst rel. residual':>19}")
+    for h in args.sizes:
+        mesh = build_mesh(MeshSpec(radius=5.0, cell_size=h))
+        xc = mesh.cell_centers
+        W = spots(xc[:, 0], xc[:, 1], 2.0)
+        Kr = 1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
+        t0 = time.perf_counter()
+        solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), ordering=args.ordering)
+        setup = time.perf_counter() - t0
+        elastic = solver.solve(W, Kr)
+        cases = [("elastic", None, None, elastic)]
+        for name, law in [("visc-100", Newtonian(1e-4)), ("visc-1e9", Newtonian(1e3)),
+                          ("strain-4τ0", StrainSensitive(1e-4, 4 * 17.35))]:
+            solver.law = law
+            cases.append((name, law, 1.0, solver.solve(1.1 * W, Kr, dt=1.0, u_old=elastic)))
+        for name, _, _, res in cases:
+            lu = res.timings["factor"] + res.timings["solve"]
+            per = res.seconds / max(res.iterations, 1)
+            print(f"{mesh.n_cells:>7} {solver.n_unknowns:>9} {name:<11} {res.iterations:>5} {res.seconds:>8.2f} "
+                  f"{per:>7.2f} {100 * lu / res.seconds:>5.0f} {res.phi.max():>8.4f} "
+                  f"{res.residual_history[-1]:>19.2e}", flush=True)
+            rows.append((mesh.n_cells, name, res.seconds, res.iterations))
+        print(f"{'':>7} setup (operators) {setup:.2f} s", flush=True)
+    cells = sorted({r[0] for r in rows})
+    if len(cells) > 1:
+        print("\nscaling exponent p (time per solve ∝ cells^p, finest two meshes):")
+        for name in dict.fromkeys(r[1] for r in rows):
+            t = {r[0]: r[2] for r in rows if r[1] == name}
+            p = np.log(t[cells[-1]] / t[cells[-2]]) / np.log(cells[-1] / cells[-2])
+            print(f"  {name:<11} p = {p:.2f}")
+    worst = max(rows, key=lambda r: r[3])
+    print(f"\nworst Newton count: {worst[3]} ({worst[1]} at {worst[0]} cells)")
+    if args.fe:
+        from tests.test_mechanics import fe_mms_error, fv_mms_error
+        print(f"\n{'cells':>7} {'FV err (p_o=0.5)':>17} {'FV err (p_o=0)':>15} {'FE P1 err':>10} {'FV/FE':>6} "
+              f"{'FV s':>6} {'FE s':>6}")
+        errs, hs = [], []
+        for h in args.sizes:
+            mesh = build_mesh(MeshSpec(radius=5.0, cell_size=h))
+            e5, _ = fv_mms_error(mesh, 0.5)
+            t0 = time.perf_counter()
+            e0, _ = fv_mms_error(mesh, 0.0)
+            tfv = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            efe, _ = fe_mms_error(mesh)
+            tfe = time.perf_counter() - t0
+            errs.append(e5)
+            hs.append(np.sqrt(mesh.area / mesh.n_cells))
+            print(f"{mesh.n_cells:>7} {e5:>17.3e} {e0:>15.3e} {efe:>10.3e} {e0 / efe:>6.2f} {tfv:>6.1f} {tfe:>6.1f}",
+                  flush=True)
+        if len(errs) > 1:
+            orders = np.log(np.array(errs[:-1]) / errs[1:]) / np.log(np.array(hs[:-1]) / hs[1:])
+            print("FV observed orders (p_o = 0.5):", " ".join(f"{o:.2f}" for o in orders))
+
+
+if __name__ == "__main__":
+    main()
