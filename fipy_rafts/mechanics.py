@@ -381,11 +381,15 @@ class MechanicsSolver:
         b per reference area (MPa/µm), for manufactured solutions.
     boundary_traction : (n_b, 2) or None
         Extra dead traction t_extra per reference length (MPa) on the rim faces.
-    linear_solver : {"lu", "gmres"}
+    linear_solver : {"auto", "lu", "gmres"}
         "lu": bordered sparse LU of the exact Jacobian each Newton iteration.  "gmres": GMRES on
-        the exact Jacobian, right-preconditioned by the LU of the compact Jacobian (face-neighbour
-        stencil: two-point normal part of the face gradients only; Cardiff et al. 2025), forcing term
-        min(1e-2, ‖R‖/S), falling back to LU if GMRES stalls.
+        the exact Jacobian, preconditioned by the bordered LU of the compact Jacobian (face-neighbour
+        stencil: two-point normal part of the face gradients only, cf. Cardiff et al. 2025), forcing
+        term min(1e-2, max(‖R‖/S, 0.1 tol S/‖R‖)).  The compact LU is kept across Newton iterations
+        and solves (same dt and law) until GMRES needs more than ``krylov_refactor`` iterations; a
+        GMRES failure refactors and retries, then falls back to the exact LU.  "auto": LU below
+        8000 cells, GMRES above.
+    krylov_refactor : int
     ordering : {"nd", "symmetric", "colamd"}
         Sparse LU flavour: "nd" = geometric nested dissection of the points
         (:func:`~fipy_rafts.fv_operators.nested_dissection_order`, both components of a point
@@ -395,7 +399,7 @@ class MechanicsSolver:
 
     def __init__(self, mesh, shear_modulus, outer_pressure, viscosity_law=None, *, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
-                 linear_solver="lu", ordering="nd"):
+                 linear_solver="auto", ordering="nd", krylov_refactor=12):
         self.mesh = mesh
         fmesh = getattr(mesh, "fipy", mesh)
         self.geo: FVGeometry = fv_geometry(fmesh)
@@ -409,9 +413,13 @@ class MechanicsSolver:
             raise ValueError(f"ordering must be 'nd', 'symmetric' or 'colamd', got {ordering!r}")
         self._perm = None
         self.ordering = ordering
-        if linear_solver not in ("lu", "gmres"):
+        if linear_solver not in ("auto", "lu", "gmres"):
             raise ValueError(f"linear_solver must be 'lu' or 'gmres', got {linear_solver!r}")
+        if linear_solver == "auto":
+            linear_solver = "lu" if g.n_cells < 8000 else "gmres"
         self.linear_solver = linear_solver
+        self.krylov_refactor = int(krylov_refactor)
+        self._pre, self._pre_key, self._pre_stale = None, None, False
         self.body_force = None if body_force is None else np.asarray(body_force, dtype=float).reshape(g.n_cells, 2)
         self.boundary_traction = (None if boundary_traction is None
                                   else np.asarray(boundary_traction, dtype=float).reshape(g.n_boundary, 2))
@@ -549,7 +557,7 @@ class MechanicsSolver:
         cons = self.C @ x[:2 * npt]
         r = np.concatenate([cells[:, 0], rim[:, 0], cells[:, 1], rim[:, 1], cons])
         info = dict(F=F, J=J, P=P, eta=eta, trC=trC, force_scale=self._force_scale(F, Wf, scale, eta, dt, F_old),
-                    constraint=cons)
+                    constraint=cons, dt=dt)
         if not with_jacobian:
             return r, None, info
         # dflux_i/dH_kl = scale * A_ijkl N_j
@@ -616,10 +624,13 @@ class MechanicsSolver:
             dx = -lu.solve(r)
             timings["solve"] += time.perf_counter() - tic
             return dx
-        pre = _BorderedLU(info["compact"], self.C, self._pins, self.ordering, refine=False,
-                          perm=self._permutation(Jac))
+        key = (dt_key := info.get("dt"), id(self.law) if dt_key is not None else None)
+        if self._pre is None or self._pre_key != key or self._pre_stale:
+            self._pre = _BorderedLU(info["compact"], self.C, self._pins, self.ordering, refine=False,
+                                    perm=self._permutation(Jac))
+            self._pre_key, self._pre_stale = key, False
+            timings["preconditioner_factorisations"] = timings.get("preconditioner_factorisations", 0) + 1
         timings["factor"] += time.perf_counter() - tic
-        tic = time.perf_counter()
         n = Jac.shape[0]
         C = self.C
 
@@ -630,28 +641,39 @@ class MechanicsSolver:
             return out
 
         Aop = spla.LinearOperator((n + 3, n + 3), matvec=matvec)
-        Mop = spla.LinearOperator((n + 3, n + 3), matvec=pre.solve)
-        # forcing term: quadratic convergence of the outer Newton, floor at the final tolerance
         # forcing term η_k = min(1e-2, max(‖R‖/S, 0.1 tol S/‖R‖)): quadratic outer convergence, never
         # tighter than the final tolerance needs
         rtol = min(1e-2, max(rel_residual, 0.1 * self.tolerance / max(rel_residual, 1e-300)))
-        count = [0]
-
-        def cb(_):
-            count[0] += 1
-
-        dx, code = spla.gmres(Aop, -r, M=Mop, rtol=rtol, atol=0.0, restart=80, maxiter=4,
-                              callback=cb, callback_type="pr_norm")
-        true = np.linalg.norm(matvec(dx) + r) / np.linalg.norm(r)
-        timings["solve"] += time.perf_counter() - tic
-        timings["krylov"] = timings.get("krylov", 0) + count[0]
-        if code != 0 or not np.isfinite(true) or true > 10 * rtol:
-            log.warning("GMRES did not reach rtol %.1e (true %.1e after %d its): direct LU for this step",
-                        rtol, true, count[0])
+        for attempt in range(2):
             tic = time.perf_counter()
-            lu = _BorderedLU(Jac, self.C, self._pins, self.ordering, perm=self._permutation(Jac))
-            dx = -lu.solve(r)
-            timings["factor"] += time.perf_counter() - tic
+            Mop = spla.LinearOperator((n + 3, n + 3), matvec=self._pre.solve)
+            count = [0]
+
+            def cb(_):
+                count[0] += 1
+
+            dx, code = spla.gmres(Aop, -r, M=Mop, rtol=rtol, atol=0.0, restart=60, maxiter=2,
+                                  callback=cb, callback_type="pr_norm")
+            true = np.linalg.norm(matvec(dx) + r) / np.linalg.norm(r)
+            timings["solve"] += time.perf_counter() - tic
+            timings["krylov"] = timings.get("krylov", 0) + count[0]
+            ok = bool(np.isfinite(true) and true <= 10 * rtol)     # true residual; scipy checks a preconditioned one
+            if count[0] > self.krylov_refactor or not ok:
+                self._pre_stale = True       # refactor the compact Jacobian at the next use
+            if ok:
+                return dx
+            if attempt == 0:
+                tic = time.perf_counter()
+                self._pre = _BorderedLU(info["compact"], self.C, self._pins, self.ordering, refine=False,
+                                        perm=self._permutation(Jac))
+                self._pre_key, self._pre_stale = key, False
+                timings["factor"] += time.perf_counter() - tic
+        log.warning("GMRES did not reach rtol %.1e (true %.1e after %d its, code %d): direct LU for this step",
+                    rtol, true, count[0], code)
+        tic = time.perf_counter()
+        lu = _BorderedLU(Jac, self.C, self._pins, self.ordering, perm=self._permutation(Jac))
+        dx = -lu.solve(r)
+        timings["factor"] += time.perf_counter() - tic
         return dx
 
     # ------------------------------------------------------------------ Newton

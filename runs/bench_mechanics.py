@@ -9,7 +9,9 @@ Cases (E = 5 MPa, p_o = 0.8 MPa, W = four Gaussian rafts of peak 2 MPa, K_r down
   visc-100     one backward-Euler step, η = 100 Pa·s (1e-4 MPa·s), dt = 1 s, W raised by 10 %
   visc-1e9     one step, η = 1e9 Pa·s (1e3 MPa·s), dt = 1 s
   strain-4τ0   one step, strain-sensitive η0 = 100 Pa·s, τ = 4 τ0, dt = 1 s
-Prints a table (cells, unknowns, case, Newton iterations, seconds, s/iteration, share of LU) and the
+Each viscous case also takes a second step ("+1", W raised to 1.2×) from the first.
+Prints a table (cells, unknowns, linear solver, case, Newton iterations, seconds, s/iteration, share of
+LU factor+solve, GMRES iterations) and the
 scaling exponent p of time ∝ cells^p.  ``--fe`` adds the manufactured-solution errors (FV and P1 FE on
 the same triangles, p_o = 0) and the FV observed order.
 """
@@ -38,40 +40,48 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=float, nargs="+", default=[0.25, 0.125, 0.0625])
     ap.add_argument("--fe", action="store_true", help="also run the MMS FV vs P1 FE comparison")
-    ap.add_argument("--ordering", default="symmetric", choices=["symmetric", "colamd"])
+    ap.add_argument("--ordering", default="nd", choices=["nd", "symmetric", "colamd"])
+    ap.add_argument("--linear-solver", default="both", choices=["auto", "lu", "gmres", "both"],
+                    help="'both' runs the exact-LU Newton and the compact-preconditioned GMRES Newton")
     args = ap.parse_args()
     rows = []
-    print(f"{'cells':>7} {'unknowns':>9} {'case':<11} {'iters':>5} {'seconds':>8} {'s/iter':>7} "
-          f"{'LU %':>5} {'max phi':>8} {'worst rel. residual':>19}")
+    solvers = ["lu", "gmres"] if args.linear_solver == "both" else [args.linear_solver]
+    print(f"{'cells':>7} {'unknowns':>9} {'solver':<6} {'case':<13} {'iters':>5} {'seconds':>8} {'s/iter':>7} "
+          f"{'LU %':>5} {'krylov':>6} {'max phi':>8} {'final rel. residual':>19}")
     for h in args.sizes:
         mesh = build_mesh(MeshSpec(radius=5.0, cell_size=h))
         xc = mesh.cell_centers
         W = spots(xc[:, 0], xc[:, 1], 2.0)
         Kr = 1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
-        t0 = time.perf_counter()
-        solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), ordering=args.ordering)
-        setup = time.perf_counter() - t0
-        elastic = solver.solve(W, Kr)
-        cases = [("elastic", None, None, elastic)]
-        for name, law in [("visc-100", Newtonian(1e-4)), ("visc-1e9", Newtonian(1e3)),
-                          ("strain-4τ0", StrainSensitive(1e-4, 4 * 17.35))]:
-            solver.law = law
-            cases.append((name, law, 1.0, solver.solve(1.1 * W, Kr, dt=1.0, u_old=elastic)))
-        for name, _, _, res in cases:
-            lu = res.timings["factor"] + res.timings["solve"]
-            per = res.seconds / max(res.iterations, 1)
-            print(f"{mesh.n_cells:>7} {solver.n_unknowns:>9} {name:<11} {res.iterations:>5} {res.seconds:>8.2f} "
-                  f"{per:>7.2f} {100 * lu / res.seconds:>5.0f} {res.phi.max():>8.4f} "
-                  f"{res.residual_history[-1]:>19.2e}", flush=True)
-            rows.append((mesh.n_cells, name, res.seconds, res.iterations))
-        print(f"{'':>7} setup (operators) {setup:.2f} s", flush=True)
+        for ls in solvers:
+            t0 = time.perf_counter()
+            solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), ordering=args.ordering,
+                                     linear_solver=ls)
+            setup = time.perf_counter() - t0
+            elastic = solver.solve(W, Kr)
+            cases = [("elastic", elastic)]
+            for name, law in [("visc-100", Newtonian(1e-4)), ("visc-1e9", Newtonian(1e3)),
+                              ("strain-4τ0", StrainSensitive(1e-4, 4 * 17.35))]:
+                solver.law = law
+                cases.append((name, solver.solve(1.1 * W, Kr, dt=1.0, u_old=elastic)))
+                # a second step from there (the preconditioner is reused across steps)
+                cases.append((name + "+1", solver.solve(1.2 * W, Kr, dt=1.0, u_old=cases[-1][1])))
+            for name, res in cases:
+                lu = res.timings["factor"] + res.timings["solve"]
+                per = res.seconds / max(res.iterations, 1)
+                print(f"{mesh.n_cells:>7} {solver.n_unknowns:>9} {solver.linear_solver:<6} {name:<13} "
+                      f"{res.iterations:>5} {res.seconds:>8.2f} {per:>7.2f} {100 * lu / res.seconds:>5.0f} "
+                      f"{res.timings.get('krylov', 0):>6} {res.phi.max():>8.4f} {res.residual_history[-1]:>19.2e}",
+                      flush=True)
+                rows.append((mesh.n_cells, f"{solver.linear_solver}:{name}", res.seconds, res.iterations))
+            print(f"{'':>7} setup (operators) {setup:.2f} s", flush=True)
     cells = sorted({r[0] for r in rows})
     if len(cells) > 1:
         print("\nscaling exponent p (time per solve ∝ cells^p, finest two meshes):")
         for name in dict.fromkeys(r[1] for r in rows):
             t = {r[0]: r[2] for r in rows if r[1] == name}
             p = np.log(t[cells[-1]] / t[cells[-2]]) / np.log(cells[-1] / cells[-2])
-            print(f"  {name:<11} p = {p:.2f}")
+            print(f"  {name:<17} p = {p:.2f}")
     worst = max(rows, key=lambda r: r[3])
     print(f"\nworst Newton count: {worst[3]} ({worst[1]} at {worst[0]} cells)")
     if args.fe:
