@@ -740,8 +740,8 @@ class MechanicsSolver:
             it += 1
             if not accepted:
                 history.append(float("nan"))
-                raise MechanicsError(f"line search failed at iteration {it} (no decrease down to step {step:.1e})",
-                                     history)
+                raise MechanicsError(f"line search failed at iteration {it} (no decrease down to step {step:.1e})"
+                                     f"{self._diagnose(info, W)}", history)
             x, r, info, S = x_try, r_try, info_try, S_try
             norm = n_try
             history.append(norm)
@@ -751,11 +751,24 @@ class MechanicsSolver:
                 timings["assembly"] += time.perf_counter() - tic
             log.debug("newton %d: step %.3g rel residual %.3e", it, step, norm)
         if not converged:
-            raise MechanicsError(f"no convergence in {self.max_iterations} Newton iterations", history)
+            raise MechanicsError(f"no convergence in {self.max_iterations} Newton iterations"
+                                 f"{self._diagnose(info, W)}", history)
         result = self._result(x, info, W, Kr, dt, it, history, time.perf_counter() - t0)
         result.timings = timings
         log.info("mechanics: %d Newton iterations, rel. residual %.2e, %.2f s", it, history[-1], result.seconds)
         return result
+
+    def _diagnose(self, info, W):
+        """Hint for a failed solve: the homogeneous area stiffness dT/dJ0 = G(1 + 2 J0⁻³) − W/J0² per face."""
+        J = info["J"]
+        Wf, _ = self._face_fields(W, 1.0)
+        k = self.G * (1.0 + 2.0 * J ** -3) - Wf / J ** 2
+        msg = f" (at the last iterate J0 in [{J.min():.3g}, {J.max():.3g}]"
+        if np.any(k < 0):
+            msg += (f"; area stiffness G(1 + 2/J0³) − W/J0² < 0 on {int(np.sum(k < 0))} faces, min {k.min():.3g} MPa:"
+                    f" W (max {np.max(Wf):.3g} MPa) beats the membrane's area stiffness (W ≳ E = 3G = "
+                    f"{3 * self.G:.3g} MPa at rest), the equilibrium is unstable or absent")
+        return msg + ")"
 
     def _result(self, x, info, W, Kr, dt, iterations, history, seconds):
         F = info["F"]

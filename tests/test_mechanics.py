@@ -427,8 +427,60 @@ def test_unstable_membrane_is_reported(mesh_coarse):
     """W well above E (= 3G): the W term beats the area stiffness; Newton must fail loudly."""
     xc = mesh_coarse.cell_centers
     solver = MechanicsSolver(mesh_coarse, 2.0 / 3.0, 0.0)
-    with pytest.raises(MechanicsError):
+    with pytest.raises(MechanicsError) as info:
         solver.solve(raft_spots(xc[:, 0], xc[:, 1], 3.0), 1.0)
+    assert "area stiffness" in str(info.value)
+
+
+def test_new_viscosity_law_needs_no_solver_change(mesh_coarse):
+    """A law registered as one small class (value + derivative) runs through tangent and Newton."""
+    from fipy_rafts import viscosity
+
+    @viscosity.register("exponential-test")
+    class Exponential(viscosity.ViscosityLaw):
+        strain_dependent = True
+
+        def __init__(self, eta0, kappa):
+            self.eta0, self.kappa = eta0, kappa
+
+        def value(self, trC):
+            return self.eta0 * np.exp(self.kappa * (np.asarray(trC) - 3.0))
+
+        def derivative(self, trC):
+            return self.kappa * self.value(trC)
+
+    try:
+        law = Exponential(0.02, 3.0)
+        F = np.eye(2) + np.array([[0.2, 0.05], [-0.1, 0.15]])
+        F_old = np.eye(2) + 0.8 * (F - np.eye(2))
+        _, A, _, _ = nominal_stress_and_tangent(F, 1.0, 0.5, law, F_old, 0.1)
+        h = 1e-6
+        dF = np.zeros((2, 2))
+        dF[0, 1] = h
+        fd = (nominal_stress_and_tangent(F + dF, 1.0, 0.5, law, F_old, 0.1)[0]
+              - nominal_stress_and_tangent(F - dF, 1.0, 0.5, law, F_old, 0.1)[0]) / (2 * h)
+        np.testing.assert_allclose(A[..., 0, 1], fd, rtol=1e-6, atol=1e-8)
+        xc = mesh_coarse.cell_centers
+        W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
+        solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, law)
+        res = solver.solve(W, 1.0, dt=0.05)
+        assert res.iterations <= 10
+        np.testing.assert_allclose(res.eta, law.value(res.trC))
+        assert res.eta.max() > 0.02
+    finally:
+        viscosity.LAWS.pop("exponential-test", None)
+
+
+def test_cell_array_warm_start(mesh_coarse):
+    """u_guess as a plain (n_cells, 2) array (rim values extrapolated, so only approximate there):
+    converges to the same field in no more iterations than from rest."""
+    xc = mesh_coarse.cell_centers
+    W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
+    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8)
+    ref = solver.solve(W, 1.0)
+    again = solver.solve(W, 1.0, u_guess=ref.u)
+    assert again.iterations <= ref.iterations
+    assert np.max(np.abs(again.u - ref.u)) <= 1e-8 * RADIUS
 
 
 @pytest.mark.parametrize("linear_solver, ordering", [("lu", "symmetric"), ("lu", "colamd"), ("gmres", "nd"),
