@@ -37,7 +37,11 @@ Discretisation (second order in u on Gmsh triangles, measured)
   operators of :mod:`fipy_rafts.fv_operators`: two-point difference along the
   line of centres plus the interpolated least-squares cell gradient
   tangentially (over-relaxed non-orthogonal correction).  Cell gradients
-  include the boundary unknowns.  F_f is linear in the unknowns: F = I + 𝔾x.
+  include the boundary unknowns.  On rim faces the tangential part is the
+  derivative along the rim from the neighbouring rim unknowns (three-point,
+  exact for linear fields, second order on the circle) rather than the owner
+  cell's first-order gradient; the normal part is the one-sided difference
+  to the rim unknown.  F_f is linear in the unknowns: F = I + 𝔾x.
 * Cell equations (force balance, units MPa·µm)::
 
       R_c = Σ_{f ∈ c} ± K_r,f |f| P0(F_f) N_f + b_c A_c + (Lagrange terms)
@@ -67,8 +71,15 @@ and the Newton matrix is the exact Jacobian of the discrete residual.
 
 Solver
 ------
-Newton with the assembled Jacobian, sparse LU (``scipy.sparse.linalg.splu``,
-SuperLU symmetric-mode MMD ordering by default), backtracking line search on the
+Newton with the exact assembled Jacobian.  Linear systems: either a sparse LU
+of the bordered Jacobian (``scipy.sparse.linalg.splu`` on the pinned Jacobian
+plus a 6×6 Schur step for the multipliers, geometric nested-dissection
+ordering), or — default above 8000 cells — GMRES on the exact Jacobian
+preconditioned by the LU of the *compact* Jacobian (same tangent, two-point
+face gradients only: face-neighbour stencil, ≈4× less fill; the approach of
+Cardiff et al. 2025 for cell-centred FV solid mechanics, here with the exact
+rather than a finite-difference Jacobian-vector product), reused across
+iterations and time steps while it stays effective.  Backtracking line search on the
 residual norm (Armijo, step halving; steps that make any face J0 ≤ 0 are
 rejected).  Convergence: ‖R‖₂ ≤ tolerance · S with the force scale::
 
@@ -110,8 +121,9 @@ __all__ = ["MechanicsSolver", "MechanicsResult", "MechanicsError", "homogeneous_
 class MechanicsError(RuntimeError):
     """Newton failed; ``residual_history`` holds the relative residuals."""
 
-    def __init__(self, message, residual_history=()):
+    def __init__(self, message, residual_history=(), fatal=False):
         self.residual_history = list(residual_history)
+        self.fatal = fatal
         hist = ", ".join(f"{r:.3e}" for r in self.residual_history)
         super().__init__(f"{message}; relative residual history: [{hist}]")
 
@@ -269,6 +281,8 @@ class MechanicsResult:
     multipliers : (3,)  Lagrange multipliers (force/area, force/area, torque/area scale)
     state : (2 n_points + 3,)  the full Newton vector (cells, rim faces, multipliers)
     seconds : float  wall time of the solve
+    continuation_steps : int  homotopy stages used (0: the direct Newton converged)
+    loads : (W, Kr) cell arrays this state was solved with (the start of a continuation)
     timings : dict  seconds spent in residual/Jacobian assembly ("assembly") and LU ("factor", "solve")
     """
     u: np.ndarray
@@ -286,6 +300,8 @@ class MechanicsResult:
     multipliers: np.ndarray
     state: np.ndarray
     seconds: float = 0.0
+    continuation_steps: int = 0
+    loads: tuple = None
     timings: dict = dataclasses.field(default_factory=dict)
 
 
@@ -390,6 +406,9 @@ class MechanicsSolver:
         GMRES failure refactors and retries, then falls back to the exact LU.  "auto": LU below
         8000 cells, GMRES above.
     krylov_refactor : int
+    continuation : bool
+        If the direct Newton fails, retry with a Newton homotopy from the initial guess
+        (R(x) − (1 − s) R(x0) = 0, s → 1 adaptively); iterations of all stages are counted.
     ordering : {"nd", "symmetric", "colamd"}
         Sparse LU flavour: "nd" = geometric nested dissection of the points
         (:func:`~fipy_rafts.fv_operators.nested_dissection_order`, both components of a point
@@ -399,7 +418,7 @@ class MechanicsSolver:
 
     def __init__(self, mesh, shear_modulus, outer_pressure, viscosity_law=None, *, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
-                 linear_solver="auto", ordering="nd", krylov_refactor=12):
+                 linear_solver="auto", ordering="nd", krylov_refactor=12, continuation=True):
         self.mesh = mesh
         fmesh = getattr(mesh, "fipy", mesh)
         self.geo: FVGeometry = fv_geometry(fmesh)
@@ -419,6 +438,7 @@ class MechanicsSolver:
             linear_solver = "lu" if g.n_cells < 8000 else "gmres"
         self.linear_solver = linear_solver
         self.krylov_refactor = int(krylov_refactor)
+        self.continuation = bool(continuation)
         self._pre, self._pre_key, self._pre_stale = None, None, False
         self.body_force = None if body_force is None else np.asarray(body_force, dtype=float).reshape(g.n_cells, 2)
         self.boundary_traction = (None if boundary_traction is None
@@ -677,6 +697,108 @@ class MechanicsSolver:
         return dx
 
     # ------------------------------------------------------------------ Newton
+    def _newton(self, x, W, Kr, dt, F_old, timings, shift=None, tolerance=None, max_iterations=None):
+        """Damped Newton on R(x) − shift = 0; returns (x, info, iterations, history) or raises."""
+        tolerance = self.tolerance if tolerance is None else tolerance
+        max_iterations = self.max_iterations if max_iterations is None else max_iterations
+        history = []
+
+        def evaluate(xv, jac):
+            tic = time.perf_counter()
+            rv, Jv, iv = self.residual(xv, W, Kr, dt, F_old, with_jacobian=jac)
+            timings["assembly"] += time.perf_counter() - tic
+            if rv is not None and shift is not None:
+                rv = rv - shift
+            return rv, Jv, iv
+
+        r, Jac, info = evaluate(x, True)
+        if r is None:
+            raise MechanicsError("initial guess has J0 <= 0 on some face", history, fatal=True)
+        norm = np.linalg.norm(r) / info["force_scale"]
+        history.append(norm)
+        it = 0
+        while norm > tolerance:
+            if it >= max_iterations:
+                raise MechanicsError(f"no convergence in {max_iterations} Newton iterations"
+                                     f"{self._diagnose(info, W)}", history)
+            try:
+                dx = self._linear_solve(Jac, info, r, norm, timings)
+            except RuntimeError as exc:
+                raise MechanicsError(f"singular Jacobian at iteration {it} ({exc})", history) from exc
+            if not np.all(np.isfinite(dx)):
+                raise MechanicsError(f"non-finite Newton step at iteration {it}", history)
+            step, accepted = 1.0, False
+            r_norm = np.linalg.norm(r)
+            for _ in range(30):
+                x_try = x + step * dx
+                r_try, _, info_try = evaluate(x_try, False)
+                if r_try is not None:
+                    n_try = np.linalg.norm(r_try) / info_try["force_scale"]
+                    # Armijo on the unscaled norm (the force scale moves with the viscous part)
+                    if np.linalg.norm(r_try) <= (1.0 - 1e-4 * step) * r_norm or n_try <= tolerance:
+                        accepted = True
+                        break
+                step *= 0.5
+            it += 1
+            if not accepted:
+                history.append(float("nan"))
+                raise MechanicsError(f"line search failed at iteration {it} (no decrease down to step {step:.1e})"
+                                     f"{self._diagnose(info, W)}", history)
+            x, r, info, norm = x_try, r_try, info_try, n_try
+            history.append(norm)
+            if norm > tolerance:
+                r, Jac, info = evaluate(x, True)
+            log.debug("newton %d: step %.3g rel residual %.3e", it, step, norm)
+        return x, info, it, history
+
+    def _homotopy(self, x_start, direct, prev_loads, W, Kr, dt, F_old, timings):
+        """Load continuation with a Newton-homotopy correction, s: 0 → 1 in adaptive steps::
+
+            R(x; W_s, K_s) − (1 − s) R(x_start; W_prev, K_prev) = 0,   W_s = W_prev + s (W − W_prev)
+
+        W_prev, K_prev are the fields the starting state was solved with (stored in its
+        MechanicsResult), else the target fields (pure Newton homotopy).  x_start solves the
+        s = 0 problem exactly; s = 1 is the true problem.  Used only when the direct Newton fails
+        (snap-through of a raft under a large load increment, say).  Every Newton iteration, the
+        failed direct ones included, is counted; if the step in s falls below 1/256 the solve
+        fails with all residual histories.
+        """
+        n = self.geo.n_cells
+        W1 = np.broadcast_to(np.asarray(W, dtype=float), (n,))
+        K1 = np.broadcast_to(np.asarray(Kr, dtype=float), (n,))
+        W0, K0 = (W1, K1) if prev_loads is None else prev_loads
+        r0, _, _ = self.residual(x_start, W0, K0, dt, F_old)
+        if r0 is None:
+            raise MechanicsError(f"continuation: start state invalid (direct Newton: {direct})",
+                                 direct.residual_history)
+        history = list(direct.residual_history)
+        total = max(len(history) - 1, 0)
+        s, ds, x = 0.0, 0.25, x_start
+        steps = 0
+        info = None
+        while s < 1.0:
+            s_try = min(1.0, s + ds)
+            last = s_try >= 1.0
+            try:
+                x_new, info, it, hist = self._newton(x, W0 + s_try * (W1 - W0), K0 + s_try * (K1 - K0), dt, F_old,
+                                                     timings, shift=(1.0 - s_try) * r0,
+                                                     tolerance=self.tolerance if last else 1e-6)
+            except MechanicsError as exc:
+                total += max(len(exc.residual_history) - 1, 0)
+                history += exc.residual_history
+                ds *= 0.5
+                if ds < 1.0 / 256:
+                    raise MechanicsError(f"continuation stalled at s = {s:.4f} (direct Newton: {direct})",
+                                         history) from exc
+                continue
+            total += it
+            history += hist
+            steps += 1
+            s, x = s_try, x_new
+            ds = min(2.0 * ds, 1.0)
+        timings["continuation_steps"] = steps
+        return x, info, total, history
+
     def solve(self, W, Kr, dt=None, u_old=None, u_guess=None) -> MechanicsResult:
         """Solve for u; ``dt=None`` is elastic, else one backward-Euler step from ``u_old``.
 
@@ -697,64 +819,24 @@ class MechanicsSolver:
         x_old = self._state_from(u_old)
         F_old = (u_old.face_F if isinstance(u_old, MechanicsResult) else self.face_F(x_old))
         x = self._state_from(u_guess) if u_guess is not None else x_old.copy()
-        history = []
         timings = {"assembly": 0.0, "factor": 0.0, "solve": 0.0}
-        tic = time.perf_counter()
-        r, Jac, info = self.residual(x, W, Kr, dt, F_old, with_jacobian=True)
-        timings["assembly"] += time.perf_counter() - tic
-        if r is None:
-            raise MechanicsError("initial guess has J0 <= 0 on some face", history)
-        S = info["force_scale"]
-        norm = np.linalg.norm(r) / S
-        history.append(norm)
-        converged = False
-        it = 0
-        while True:
-            if norm <= self.tolerance:
-                converged = True
-                break
-            if it >= self.max_iterations:
-                break
-            try:
-                dx = self._linear_solve(Jac, info, r, norm, timings)
-            except RuntimeError as exc:
-                raise MechanicsError(f"singular Jacobian at iteration {it} ({exc})", history) from exc
-            if not np.all(np.isfinite(dx)):
-                raise MechanicsError(f"non-finite Newton step at iteration {it}", history)
-            step = 1.0
-            accepted = False
-            tic = time.perf_counter()
-            for _ in range(30):
-                x_try = x + step * dx
-                r_try, _, info_try = self.residual(x_try, W, Kr, dt, F_old)
-                if r_try is not None:
-                    S_try = info_try["force_scale"]
-                    n_try = np.linalg.norm(r_try) / S_try
-                    # Armijo on the scaled norm; the force scale moves with the viscous part, so compare
-                    # unscaled norms for the decrease test
-                    if np.linalg.norm(r_try) <= (1.0 - 1e-4 * step) * np.linalg.norm(r) or n_try <= self.tolerance:
-                        accepted = True
-                        break
-                step *= 0.5
-            timings["assembly"] += time.perf_counter() - tic
-            it += 1
-            if not accepted:
-                history.append(float("nan"))
-                raise MechanicsError(f"line search failed at iteration {it} (no decrease down to step {step:.1e})"
-                                     f"{self._diagnose(info, W)}", history)
-            x, r, info, S = x_try, r_try, info_try, S_try
-            norm = n_try
-            history.append(norm)
-            if norm > self.tolerance:
-                tic = time.perf_counter()
-                r, Jac, info = self.residual(x, W, Kr, dt, F_old, with_jacobian=True)
-                timings["assembly"] += time.perf_counter() - tic
-            log.debug("newton %d: step %.3g rel residual %.3e", it, step, norm)
-        if not converged:
-            raise MechanicsError(f"no convergence in {self.max_iterations} Newton iterations"
-                                 f"{self._diagnose(info, W)}", history)
+        args = (W, Kr, dt, F_old, timings)
+        try:
+            x, info, it, history = self._newton(x, *args)
+        except MechanicsError as direct:
+            if not self.continuation or direct.fatal:
+                raise
+            start = u_guess if u_guess is not None else u_old
+            prev = (start.loads if isinstance(start, MechanicsResult) else None)
+            log.info("mechanics: direct Newton failed (%s); continuation", direct)
+            x0 = self._state_from(u_guess) if u_guess is not None else x_old.copy()
+            x, info, it, history = self._homotopy(x0, direct, prev, *args)
         result = self._result(x, info, W, Kr, dt, it, history, time.perf_counter() - t0)
         result.timings = timings
+        result.continuation_steps = timings.pop("continuation_steps", 0)
+        n = g.n_cells
+        result.loads = (np.array(np.broadcast_to(np.asarray(W, dtype=float), (n,))),
+                        np.array(np.broadcast_to(np.asarray(Kr, dtype=float), (n,))))
         log.info("mechanics: %d Newton iterations, rel. residual %.2e, %.2f s", it, history[-1], result.seconds)
         return result
 

@@ -36,14 +36,52 @@ def spots(x, y, amplitude):
     return amplitude * sum(np.exp(-((x - a) ** 2 + (y - b) ** 2) / (2 * 0.6 ** 2)) for a, b in centres)
 
 
+def hard_survey(sizes):
+    """Elastic solve from rest, then one step for each (η law, dt), on every hard corner."""
+    corners = [(E, p_o, w) for E in (2.0, 5.0, 13.0) for p_o in (0.0, 1.2) for w in (1.0, 1.5, 3.0)
+               if w < E]     # W ≳ E = 3G: no stable equilibrium (MechanicsError, see the tests)
+    laws = [("1e-3 Pa.s", Newtonian(1e-9)), ("100 Pa.s", Newtonian(1e-4)), ("1e9 Pa.s", Newtonian(1e3)),
+            ("strain 4tau0", StrainSensitive(1e-4, 4 * 17.35))]
+    print(f"{'cells':>7} {'E':>5} {'p_o':>4} {'W':>4} {'max phi':>8} {'elastic':>7} " +
+          " ".join(f"{name + ' dt=' + str(dt):>22}" for name, _ in laws for dt in (1e-3, 10.0)))
+    worst = (0, None)
+    for h in sizes:
+        mesh = build_mesh(MeshSpec(radius=5.0, cell_size=h))
+        xc = mesh.cell_centers
+        Kr = 1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
+        for E, p_o, w in corners:
+            W = spots(xc[:, 0], xc[:, 1], w)
+            solver = MechanicsSolver(mesh, E / 3.0, p_o, None)
+            el = solver.solve(W, Kr)
+            its = [el.iterations]
+            phimax = el.phi.max()
+            for _, law in laws:
+                solver.law = law
+                for dt in (1e-3, 10.0):
+                    res = solver.solve(1.1 * W, Kr, dt=dt, u_old=el)
+                    its.append(res.iterations)
+                    phimax = max(phimax, res.phi.max())
+            case = (mesh.n_cells, E, p_o, w)
+            if max(its) > worst[0]:
+                worst = (max(its), case)
+            print(f"{mesh.n_cells:>7} {E:>5.1f} {p_o:>4.1f} {w:>4.1f} {phimax:>8.3f} {its[0]:>7} " +
+                  " ".join(f"{i:>22}" for i in its[1:]), flush=True)
+    print(f"worst Newton count {worst[0]} at (cells, E, p_o, W peak) = {worst[1]}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=float, nargs="+", default=[0.25, 0.125, 0.0625])
     ap.add_argument("--fe", action="store_true", help="also run the MMS FV vs P1 FE comparison")
+    ap.add_argument("--hard", action="store_true",
+                    help="only the hard-case survey: Newton iterations over E, p_o, W, η, dt corners")
     ap.add_argument("--ordering", default="nd", choices=["nd", "symmetric", "colamd"])
     ap.add_argument("--linear-solver", default="both", choices=["auto", "lu", "gmres", "both"],
                     help="'both' runs the exact-LU Newton and the compact-preconditioned GMRES Newton")
     args = ap.parse_args()
+    if args.hard:
+        hard_survey(args.sizes)
+        return
     rows = []
     solvers = ["lu", "gmres"] if args.linear_solver == "both" else [args.linear_solver]
     print(f"{'cells':>7} {'unknowns':>9} {'solver':<6} {'case':<13} {'iters':>5} {'seconds':>8} {'s/iter':>7} "

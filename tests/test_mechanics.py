@@ -416,7 +416,7 @@ def test_hard_cases_newton_iterations(mesh_coarse, E, p_o, W_peak):
 
 def test_failure_raises_with_history(mesh_coarse):
     xc = mesh_coarse.cell_centers
-    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, max_iterations=1)
+    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, max_iterations=1, continuation=False)
     with pytest.raises(MechanicsError) as info:
         solver.solve(raft_spots(xc[:, 0], xc[:, 1], 2.0), 1.0)
     assert len(info.value.residual_history) == 2
@@ -430,6 +430,27 @@ def test_unstable_membrane_is_reported(mesh_coarse):
     with pytest.raises(MechanicsError) as info:
         solver.solve(raft_spots(xc[:, 0], xc[:, 1], 3.0), 1.0)
     assert "area stiffness" in str(info.value)
+
+
+def test_snap_through_needs_continuation(mesh_coarse):
+    """E = 2 MPa, p_o = 1.2 MPa: raising the raft W from 1.5 to 1.65 MPa snaps the rafts from
+    J0 ≈ 0.63 to ≈ 0.50 (found by load continuation).  The direct Newton fails and says so; the
+    built-in Newton homotopy finds the same state as the continuation."""
+    xc = mesh_coarse.cell_centers
+    Kr = 1.0 - 0.15 * raft_spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
+    G, p_o = 2.0 / 3.0, 1.2
+    path = MechanicsSolver(mesh_coarse, G, p_o)
+    state = None
+    for w in np.arange(1.0, 1.651, 0.05):
+        state = path.solve(raft_spots(xc[:, 0], xc[:, 1], w), Kr, u_guess=state)
+    start = path.solve(raft_spots(xc[:, 0], xc[:, 1], 1.5), Kr)
+    direct = MechanicsSolver(mesh_coarse, G, p_o, continuation=False)
+    with pytest.raises(MechanicsError):
+        direct.solve(raft_spots(xc[:, 0], xc[:, 1], 1.65), Kr, u_guess=start)
+    res = MechanicsSolver(mesh_coarse, G, p_o).solve(raft_spots(xc[:, 0], xc[:, 1], 1.65), Kr, u_guess=start)
+    assert res.continuation_steps >= 1
+    assert res.residual_history[-1] <= 1e-8
+    assert np.max(np.abs(res.u - state.u)) <= 1e-7 * RADIUS
 
 
 def test_new_viscosity_law_needs_no_solver_change(mesh_coarse):
