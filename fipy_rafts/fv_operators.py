@@ -314,3 +314,37 @@ def nested_dissection_order(coords, graph, leaf_size=64):
     order = np.concatenate(pieces)
     assert len(order) == n
     return order
+
+
+def face_interpolation_operator(geo: FVGeometry, cell_grad=None):
+    """Second-order face values of a cell field, as a sparse (n_faces × n_cells) matrix.
+
+    Linear reconstruction at the face centre from the point x_m = x_P + α d on
+    the line of centres::
+
+        v_f = (1 − α) v_P + α v_Q + ḡ · (x_f − x_m),   ḡ = (1 − α) g_P + α g_Q
+
+    with least-squares cell gradients g in which each boundary point takes the
+    value of its owner cell (zero normal gradient, as for the species under the
+    no-flux condition).  On a boundary face, v_b = v_P + g_P · (x_b − x_P).
+    """
+    gx, gy = cell_gradient_operators(geo) if cell_grad is None else cell_grad
+    nc, nf = geo.n_cells, geo.n_faces
+    owner = geo.face_cells[0, geo.boundary_faces]
+    ext = sp.vstack([sp.identity(nc, format="csr"),
+                     sp.csr_matrix((np.ones(len(owner)), (np.arange(len(owner)), owner)),
+                                   shape=(len(owner), nc))]).tocsr()
+    gcx, gcy = gx @ ext, gy @ ext
+    P = geo.face_cells[0]
+    interior = geo.face_cells[1] >= 0
+    Q = np.where(interior, geo.face_cells[1], P)
+    d = np.where(interior[:, None], geo.cell_centers[Q], geo.face_centers) - geo.cell_centers[P]
+    alpha = np.where(interior, np.einsum("ij,ij->i", geo.face_centers - geo.cell_centers[P], d)
+                     / np.einsum("ij,ij->i", d, d), 0.0)
+    xm = geo.cell_centers[P] + alpha[:, None] * d
+    off = geo.face_centers - xm
+    rows = np.arange(nf)
+    sel_P = sp.csr_matrix((np.ones(nf), (rows, P)), shape=(nf, nc))
+    sel_Q = sp.csr_matrix((np.ones(nf), (rows, Q)), shape=(nf, nc))
+    interp = sp.diags(1.0 - alpha) @ sel_P + sp.diags(alpha) @ sel_Q
+    return (interp + sp.diags(off[:, 0]) @ (interp @ gcx) + sp.diags(off[:, 1]) @ (interp @ gcy)).tocsr()

@@ -46,7 +46,10 @@ Discretisation (second order in u on Gmsh triangles, measured)
 
       R_c = Σ_{f ∈ c} ± K_r,f |f| P0(F_f) N_f + b_c A_c + (Lagrange terms)
 
-  K_r,f, W_f: arithmetic mean of the two cells (cell value on the rim).
+  K_r,f, W_f: second-order linear reconstruction at the face centre from
+  least-squares cell gradients (zero normal gradient at the rim, as the
+  species' no-flux condition implies); ``coefficient_interpolation="mean"``
+  gives the two-cell mean instead.
 * Boundary equations, one vector per rim face (the traction condition on the
   rim face's own F_b)::
 
@@ -109,8 +112,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .fv_operators import (FVGeometry, face_gradient_operators, face_normal_difference_operators, fv_geometry,
-                           nested_dissection_order)
+from .fv_operators import (FVGeometry, face_gradient_operators, face_interpolation_operator,
+                           face_normal_difference_operators, fv_geometry, nested_dissection_order)
 
 log = logging.getLogger(__name__)
 
@@ -406,6 +409,9 @@ class MechanicsSolver:
         GMRES failure refactors and retries, then falls back to the exact LU.  "auto": LU below
         8000 cells, GMRES above.
     krylov_refactor : int
+    coefficient_interpolation : {"linear", "mean"}
+        Face values of W and K_r: second-order linear reconstruction (default) or the mean of
+        the two cells (the cell value on the rim).
     continuation : bool
         If the direct Newton fails, retry with a Newton homotopy from the initial guess
         (R(x) − (1 − s) R(x0) = 0, s → 1 adaptively); iterations of all stages are counted.
@@ -418,7 +424,8 @@ class MechanicsSolver:
 
     def __init__(self, mesh, shear_modulus, outer_pressure, viscosity_law=None, *, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
-                 linear_solver="auto", ordering="nd", krylov_refactor=12, continuation=True):
+                 linear_solver="auto", ordering="nd", krylov_refactor=12, continuation=True,
+                 coefficient_interpolation="linear"):
         self.mesh = mesh
         fmesh = getattr(mesh, "fipy", mesh)
         self.geo: FVGeometry = fv_geometry(fmesh)
@@ -445,6 +452,9 @@ class MechanicsSolver:
                                   else np.asarray(boundary_traction, dtype=float).reshape(g.n_boundary, 2))
         self.Gx, self.Gy = face_gradient_operators(g)
         self._Gn = face_normal_difference_operators(g)
+        if coefficient_interpolation not in ("linear", "mean"):
+            raise ValueError(f"coefficient_interpolation must be 'linear' or 'mean', got {coefficient_interpolation!r}")
+        self._face_interp = face_interpolation_operator(g) if coefficient_interpolation == "linear" else None
         nf, nc, nb, npt = g.n_faces, g.n_cells, g.n_boundary, g.n_points
         self.n_unknowns = 2 * npt + 3
         # signed divergence: cell P gets +flux, cell Q (interior) −flux
@@ -486,11 +496,15 @@ class MechanicsSolver:
 
     # ------------------------------------------------------------------ pieces
     def _face_fields(self, W, Kr):
+        """W and K_r at the faces (:func:`~fipy_rafts.fv_operators.face_interpolation_operator`,
+        or the mean of the two cells with ``coefficient_interpolation="mean"``)."""
         g = self.geo
-        P, Q = g.face_cells
-        Qc = np.where(Q >= 0, Q, P)
         W = np.broadcast_to(np.asarray(W, dtype=float), (g.n_cells,))
         Kr = np.broadcast_to(np.asarray(Kr, dtype=float), (g.n_cells,))
+        if self._face_interp is not None:
+            return self._face_interp @ W, self._face_interp @ Kr
+        P, Q = g.face_cells
+        Qc = np.where(Q >= 0, Q, P)
         return 0.5 * (W[P] + W[Qc]), 0.5 * (Kr[P] + Kr[Qc])
 
     def face_F(self, x):

@@ -2,7 +2,11 @@
 
 Run from the repository root with one thread:
 
-    OMP_NUM_THREADS=1 python runs/bench_mechanics.py [--sizes 0.25 0.125 0.0625] [--fe]
+    OMP_NUM_THREADS=1 python runs/bench_mechanics.py [--sizes 0.25 0.125 0.0625] [--linear-solver both] [--fe]
+    OMP_NUM_THREADS=1 python runs/bench_mechanics.py --mms-only --sizes 0.5 0.25 0.125 0.0625
+    OMP_NUM_THREADS=1 python runs/bench_mechanics.py --hard --sizes 0.5 0.25
+
+(--sizes are Gmsh cell sizes in µm: 0.5, 0.25, 0.125, 0.0625 give ≈ 0.75k, 3k, 12k, 47k cells.)
 
 Cases (E = 5 MPa, p_o = 0.8 MPa, W = four Gaussian rafts of peak 2 MPa, K_r down to 0.85):
   elastic      equilibrium from rest
@@ -12,8 +16,10 @@ Cases (E = 5 MPa, p_o = 0.8 MPa, W = four Gaussian rafts of peak 2 MPa, K_r down
 Each viscous case also takes a second step ("+1", W raised to 1.2×) from the first.
 Prints a table (cells, unknowns, linear solver, case, Newton iterations, seconds, s/iteration, share of
 LU factor+solve, GMRES iterations) and the
-scaling exponent p of time ∝ cells^p.  ``--fe`` adds the manufactured-solution errors (FV and P1 FE on
-the same triangles, p_o = 0) and the FV observed order.
+scaling exponent p of time ∝ cells^p.  ``--fe`` adds (``--mms-only`` runs only) the manufactured-solution
+errors (FV with p_o = 0.5 and 0, P1 FE on the same triangles with p_o = 0) and the FV observed orders.
+``--hard`` surveys Newton iteration counts over the hard corners (E 2–13 MPa, p_o 0–1.2 MPa, W peaks 1–3 MPa
+with W < E, η 1e-3 … 1e9 Pa·s and strain-sensitive, dt 1e-3 s and 10 s).
 """
 from __future__ import annotations
 
@@ -69,10 +75,35 @@ def hard_survey(sizes):
     print(f"worst Newton count {worst[0]} at (cells, E, p_o, W peak) = {worst[1]}")
 
 
+def mms_table(sizes):
+    """Manufactured solution: FV errors (p_o = 0.5 and 0), P1 FE error (p_o = 0), FV observed orders."""
+    from tests.test_mechanics import fe_mms_error, fv_mms_error
+    print(f"{'cells':>7} {'FV err (p_o=0.5)':>17} {'FV err (p_o=0)':>15} {'FE P1 err':>10} {'FV/FE':>6} "
+          f"{'FV s':>6} {'FE s':>6} {'FV its':>6} {'FE its':>6}")
+    errs, hs = [], []
+    for h in sizes:
+        mesh = build_mesh(MeshSpec(radius=5.0, cell_size=h))
+        e5, _ = fv_mms_error(mesh, 0.5)
+        t0 = time.perf_counter()
+        e0, res = fv_mms_error(mesh, 0.0)
+        tfv = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        efe, fe_its = fe_mms_error(mesh)
+        tfe = time.perf_counter() - t0
+        errs.append(e5)
+        hs.append(np.sqrt(mesh.area / mesh.n_cells))
+        print(f"{mesh.n_cells:>7} {e5:>17.3e} {e0:>15.3e} {efe:>10.3e} {e0 / efe:>6.2f} {tfv:>6.1f} {tfe:>6.1f} "
+              f"{res.iterations:>6} {fe_its:>6}", flush=True)
+    if len(errs) > 1:
+        orders = np.log(np.array(errs[:-1]) / errs[1:]) / np.log(np.array(hs[:-1]) / hs[1:])
+        print("FV observed orders (p_o = 0.5):", " ".join(f"{o:.2f}" for o in orders))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=float, nargs="+", default=[0.25, 0.125, 0.0625])
     ap.add_argument("--fe", action="store_true", help="also run the MMS FV vs P1 FE comparison")
+    ap.add_argument("--mms-only", action="store_true", help="only the MMS FV vs P1 FE comparison")
     ap.add_argument("--hard", action="store_true",
                     help="only the hard-case survey: Newton iterations over E, p_o, W, η, dt corners")
     ap.add_argument("--ordering", default="nd", choices=["nd", "symmetric", "colamd"])
@@ -81,6 +112,9 @@ def main():
     args = ap.parse_args()
     if args.hard:
         hard_survey(args.sizes)
+        return
+    if args.mms_only:
+        mms_table(args.sizes)
         return
     rows = []
     solvers = ["lu", "gmres"] if args.linear_solver == "both" else [args.linear_solver]
@@ -123,27 +157,7 @@ def main():
     worst = max(rows, key=lambda r: r[3])
     print(f"\nworst Newton count: {worst[3]} ({worst[1]} at {worst[0]} cells)")
     if args.fe:
-        from tests.test_mechanics import fe_mms_error, fv_mms_error
-        print(f"\n{'cells':>7} {'FV err (p_o=0.5)':>17} {'FV err (p_o=0)':>15} {'FE P1 err':>10} {'FV/FE':>6} "
-              f"{'FV s':>6} {'FE s':>6}")
-        errs, hs = [], []
-        for h in args.sizes:
-            mesh = build_mesh(MeshSpec(radius=5.0, cell_size=h))
-            e5, _ = fv_mms_error(mesh, 0.5)
-            t0 = time.perf_counter()
-            e0, _ = fv_mms_error(mesh, 0.0)
-            tfv = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            efe, _ = fe_mms_error(mesh)
-            tfe = time.perf_counter() - t0
-            errs.append(e5)
-            hs.append(np.sqrt(mesh.area / mesh.n_cells))
-            print(f"{mesh.n_cells:>7} {e5:>17.3e} {e0:>15.3e} {efe:>10.3e} {e0 / efe:>6.2f} {tfv:>6.1f} {tfe:>6.1f}",
-                  flush=True)
-        if len(errs) > 1:
-            orders = np.log(np.array(errs[:-1]) / errs[1:]) / np.log(np.array(hs[:-1]) / hs[1:])
-            print("FV observed orders (p_o = 0.5):", " ".join(f"{o:.2f}" for o in orders))
-
+        mms_table(args.sizes)
 
 if __name__ == "__main__":
     main()
