@@ -424,9 +424,10 @@ def test_failure_raises_with_history(mesh_coarse):
 
 
 def test_unstable_membrane_is_reported(mesh_coarse):
-    """W well above E (= 3G): the W term beats the area stiffness; Newton must fail loudly."""
+    """W well above E (= 3G): the W term beats the area stiffness; Newton must fail loudly
+    (direct Newton here; with continuation the homotopy stalls the same way, only slower)."""
     xc = mesh_coarse.cell_centers
-    solver = MechanicsSolver(mesh_coarse, 2.0 / 3.0, 0.0)
+    solver = MechanicsSolver(mesh_coarse, 2.0 / 3.0, 0.0, continuation=False)
     with pytest.raises(MechanicsError) as info:
         solver.solve(raft_spots(xc[:, 0], xc[:, 1], 3.0), 1.0)
     assert "area stiffness" in str(info.value)
