@@ -86,6 +86,7 @@ class Simulation:
         self.stepper = None
         self.controller = None
         self.t_wall0 = time.perf_counter()
+        self._last_log = self.t_wall0
         self.timing = {"species+mechanics": 0.0, "observe": 0.0, "write": 0.0}
         self.accepted = 0
         self.rejected = 0
@@ -121,8 +122,7 @@ class Simulation:
             xi = sc.initial.xi + sc.initial.noise * (2 * rng.random(mesh.n_cells) - 1)
             st = self.species.state()
             st["xi"] = xi
-            if "xi_old" in st:
-                st["xi_old"] = xi.copy()
+            st.pop("psi_xi", None)
             self.species.set_state(st)
         mode = sc.solver.mechanics
         mechanics = None
@@ -132,7 +132,7 @@ class Simulation:
         elif mode != "local-linear":
             from .mechanics import MechanicsSolver
             mechanics = MechanicsSolver(mesh, P.shear_modulus, P.outer_pressure, self.law,
-                                        radius=sc.mesh.radius, tolerance=sc.solver.newton_tolerance,
+                                        radius=None, tolerance=sc.solver.newton_tolerance,
                                         max_iterations=sc.solver.newton_max_iterations)
         else:
             log.info("local-linear mechanics: phi = 1 + W/(4G), no mechanics solve")
@@ -165,7 +165,6 @@ class Simulation:
             while self.next_snapshot < len(self.snapshot_times) and self.snapshot_times[self.next_snapshot] <= 0:
                 self._snapshot()
                 self.next_snapshot += 1
-        self._last_log = time.perf_counter()
 
     def _restore(self):
         try:
@@ -261,7 +260,7 @@ class Simulation:
 
     def _check_ranges(self):
         lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
-        f = self.species.fields()
+        f = self.stepper.species_fields()
         for name in ("xi", "zeta"):
             a = f[name]
             if a.min() < lo or a.max() > hi:
@@ -277,7 +276,7 @@ class Simulation:
 
     # ---------------------------------------------------------- observe / write
     def fields(self) -> dict:
-        f = dict(self.species.fields())
+        f = self.stepper.species_fields()
         f.update(self.stepper.mechanics_fields())
         f["Kr"] = np.asarray(self.species.kr())
         f["eta"] = np.asarray(self.law.value(f["trC"]))

@@ -98,8 +98,8 @@ class StaggeredStepper:
 
     Parameters
     ----------
-    species : object with ``solve_step(dt, alpha, phi)``, ``accept()``, ``reject()``,
-        ``kr()``, ``thickening_source()``, ``fields()`` (cell arrays xi, zeta)
+    species : SpeciesSolver (``solve_step(dt, alpha, phi)``, ``accept()``, ``reject()``,
+        ``kr()``, ``thickening_source()``, cell variables ``xi``, ``zeta``)
     mechanics : object with ``solve(W, Kr, dt=None, u_old=None, u_guess=None)`` or None
     ligand : LigandSource (cell pattern)
     shear_modulus, viscosity_reference : float
@@ -124,6 +124,7 @@ class StaggeredStepper:
         self.u = np.zeros((n_cells, 2))
         self.phi = np.ones(n_cells)
         self.mech = None          # last accepted mechanics result (or None)
+        self.mech_state = None    # its full Newton vector (the state of the next viscous step)
         self._trial = None
         self._last_mode = None
         self.timing = {"species": 0.0, "mechanics": 0.0}
@@ -138,8 +139,12 @@ class StaggeredStepper:
             self._last_mode = m
         return m
 
+    def species_fields(self) -> dict:
+        """ξ and ζ at the cells (current iterate of the species solver)."""
+        return {"xi": np.array(self.species.xi.value), "zeta": np.array(self.species.zeta.value)}
+
     def _species_vector(self):
-        f = self.species.fields()
+        f = self.species_fields()
         return np.concatenate([f["xi"], f["zeta"]])
 
     # -------------------------------------------------------------- one step
@@ -150,7 +155,7 @@ class StaggeredStepper:
         mode = self._mode_for(dt)
         self.accelerator.reset()
         phi_x = self.phi.copy()
-        u_guess = self.u
+        u_guess = self.mech_state
         n_prev = None
         residuals = []
         mech_iters = 0
@@ -175,12 +180,14 @@ class StaggeredStepper:
                 from .mechanics import MechanicsError
                 try:
                     result = self.mechanics.solve(W, Kr, dt=dt if mode == "viscous" else None,
-                                                  u_old=self.u, u_guess=u_guess)
+                                                  u_old=self.mech if self.mech is not None and
+                                                  hasattr(self.mech, "state") else self.mech_state,
+                                                  u_guess=u_guess)
                 except MechanicsError as exc:
                     raise StepFailure(f"mechanics failed at sweep {sweep} (dt = {dt:.3g} s): {exc}",
                                       "mechanics", residuals) from None
                 mech_iters += result.iterations
-                u_guess = result.u
+                u_guess = result.state
                 phi_h = result.phi
             self.timing["mechanics"] += time.perf_counter() - t0
             r_phi = float(np.max(np.abs(phi_h - phi_x)))
@@ -208,6 +215,8 @@ class StaggeredStepper:
         self.phi = np.array(phi, dtype=float)
         self.u = np.array(u, dtype=float)
         self.mech = result
+        if result is not None:
+            self.mech_state = np.array(result.state)
         self.t += dt
         self._trial = None
 
@@ -229,6 +238,8 @@ class StaggeredStepper:
         state = {"t": self.t, "u": self.u.copy(), "phi": self.phi.copy()}
         if self.mech is not None:
             state.update(J0=np.asarray(self.mech.J0).copy(), trC=np.asarray(self.mech.trC).copy())
+        if self.mech_state is not None:
+            state["mech_state"] = self.mech_state.copy()
         return state
 
     def set_state(self, state: dict):
@@ -236,6 +247,7 @@ class StaggeredStepper:
         self.u = np.array(state["u"], dtype=float)
         self.phi = np.array(state["phi"], dtype=float)
         self.mech = None
+        self.mech_state = np.array(state["mech_state"], dtype=float) if "mech_state" in state else None
         if "J0" in state:
             self.mech = _MechanicsFields(u=self.u, J0=np.array(state["J0"]), phi=self.phi,
                                          trC=np.array(state["trC"]))

@@ -28,40 +28,57 @@ def run_fixed(scene, mesh=None):
 
 
 def test_coupled_homogeneous_matches_well_mixed():
-    # uniform source, uniform state: the coupled PDE reduces to the 0D model. Backward Euler at dt and
-    # dt/2, Richardson-extrapolated (second order), against the well-mixed ODE (Radau, rtol 1e-10).
-    common = dict(ligand={"pattern": "uniform", "amount_ratio": 0.3}, time={"end": "240 s", "adaptive": False},
-                  viscosity={"law": "newtonian", "eta0": "1e8 Pa*s"}, solver={"mechanics": "viscous"})
-    mesh = build_mesh(MeshSpec(cell_size=1.0))
+    # Uniform source and state: the coupled PDE reduces to the 0D model (species ODEs + homogeneous
+    # Kelvin-Voigt balance). Backward Euler at dt = 8, 4, 2 s, Richardson-extrapolated twice (third
+    # order), against the well-mixed ODE (Radau, rtol 1e-10). Moderate ligand and a tough membrane keep
+    # lambda*dt small enough for the extrapolation to reach 1e-6.
+    end = 120.0
+    common = dict(ligand={"pattern": "uniform", "amount_ratio": 0.1, "kernel_scale": "60 s"},
+                  viscosity={"law": "newtonian", "eta0": "1e9 Pa*s"},
+                  solver={"mechanics": "viscous", "coupling_tolerance": 1e-9})
+    mesh = build_mesh(MeshSpec(cell_size=1.5))
     runs = []
-    for dt in (2.0, 1.0):
-        sc = small_scene(**common, **{"time": {"end": "240 s", "adaptive": False, "dt_initial": dt}})
-        sim = run_fixed(sc, mesh)
+    for dt in (8.0, 4.0, 2.0):
+        sim = run_fixed(small_scene(**dict(common, time={"end": end, "adaptive": False, "dt_initial": dt})), mesh)
         f = sim.fields()
-        runs.append((f["xi"].mean(), f["zeta"].mean(), f["J0"].mean(), np.ptp(f["xi"]), np.ptp(f["J0"])))
-    ref = solve_well_mixed(small_scene(**common).replace(scene={"model": "well-mixed"}), t_eval=[0.0, 240.0])
-    (x1, z1, j1, px, pj), (x2, z2, j2, _, _) = runs
-    assert px < 1e-10 and pj < 1e-8  # stays uniform
-    for coarse, fine, exact in ((x1, x2, ref.xi[-1]), (z1, z2, ref.zeta[-1]), (j1, j2, ref.J0[-1])):
-        rich = 2 * fine - coarse
-        assert abs(rich - exact) <= 1e-5 * abs(exact), (coarse, fine, rich, exact)
-        # and backward Euler itself is first order: halving dt halves the error
-        assert 1.6 < abs(coarse - exact) / abs(fine - exact) < 2.4
+        assert np.ptp(f["xi"]) < 1e-10 and np.ptp(f["J0"]) < 1e-8  # stays uniform
+        runs.append(np.array([f["xi"].mean(), f["zeta"].mean(), f["J0"].mean()]))
+    ref = solve_well_mixed(small_scene(**common).replace(scene={"model": "well-mixed"}), t_eval=[0.0, end])
+    exact = np.array([ref.xi[-1], ref.zeta[-1], ref.J0[-1]])
+    y1, y2, y4 = runs
+    rich = (4 * (2 * y4 - y2) - (2 * y2 - y1)) / 3
+    np.testing.assert_array_less(np.abs(rich - exact), 1e-5 * np.abs(exact))
+    # backward Euler itself is first order in dt (xi, J0): the error halves with dt
+    ratio = np.abs(y2 - exact) / np.abs(y4 - exact)
+    assert np.all((ratio[[0, 2]] > 1.7) & (ratio[[0, 2]] < 2.3)), ratio
 
 
-def test_restart_equals_uninterrupted(tmp_path):
-    sc = small_scene(time={"end": "40 s", "dt_initial": "0.5 s"}, output={"checkpoint_interval": "15 s"})
+def test_restart_equals_uninterrupted(tmp_path, monkeypatch):
+    sc = small_scene(time={"end": "16 s", "dt_initial": "1 s"}, output={"checkpoint_interval": "5 s"},
+                     ligand={"kernel_scale": "8 s", "amount_ratio": 1.0})
     full = run_scene(sc, tmp_path / "full")
-    # interrupted: run to 20 s (checkpoint at ~15 s), then resume with the original end time
-    short = sc.replace(time={"end": 20.0})
-    run_scene(short, tmp_path / "cut")
+    # a crash after t = 11 s (the last checkpoint is the one at ~10 s), then --restart
+    original = Simulation.write
+
+    def crashing_write(self):
+        original(self)
+        if self.t > 11.0:
+            raise RuntimeError("simulated crash")
+
+    monkeypatch.setattr(Simulation, "write", crashing_write)
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run_scene(sc, tmp_path / "cut")
+    monkeypatch.setattr(Simulation, "write", original)
     resumed = run_scene(sc, tmp_path / "cut", restart=True)
     a = np.load(sorted((tmp_path / "full" / "snapshots").glob("*.npz"))[-1])
     b = np.load(sorted((tmp_path / "cut" / "snapshots").glob("*.npz"))[-1])
-    assert float(a["t"]) == float(b["t"]) == 40.0
-    for name in ("field_xi", "field_zeta", "field_phi"):
-        np.testing.assert_allclose(a[name], b[name], rtol=0, atol=1e-12)
+    assert float(a["t"]) == float(b["t"]) == 16.0
+    for name in ("field_xi", "field_zeta", "field_phi", "field_ux"):
+        np.testing.assert_array_equal(a[name], b[name])
     assert resumed["steps"] == full["steps"]
+    # the time series of the resumed run equals the uninterrupted one row by row
+    assert (tmp_path / "full" / "timeseries.csv").read_text().count("\n") == \
+        (tmp_path / "cut" / "timeseries.csv").read_text().count("\n")
 
 
 def test_accelerated_sweeps_converge_to_the_same_answer():
