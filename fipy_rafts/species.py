@@ -44,6 +44,16 @@ hand side, evaluated at the latest iterate, where :math:`r_i > 0`.  The other sp
 latest iterate (block Gauss–Seidel, ξ then ζ).  Once the sweeps have converged the step is backward
 Euler, fully implicit, for the reactions.
 
+Time levels of the transport and reactions (``theta``)
+-----------------------------------------------------
+The n-equation is a θ-scheme,
+:math:`(n - n^{old})/\Delta t = \theta F(n, \psi) + (1-\theta) F(n^{old}, \psi^{old}) + S_i` with
+:math:`F = \nabla\cdot(M\nabla\psi) + r n`: θ = 1 (default) is backward Euler; θ = 1/2 is the
+trapezoidal rule, second order for the kinetics (the old part uses α at the old time, stored at
+:meth:`SpeciesSolver.accept`).  The ψ-equation always holds at the new time.  θ = 1/2 is *not*
+L-stable and the concave part of f′ below stays first order, so it is meant for accuracy studies of
+the kinetics (the well-mixed check uses θ = 1/2 plus Richardson extrapolation, fourth order).
+
 Time discretisation of the double well (``scheme``)
 ---------------------------------------------------
 Write :math:`m = n - c`, :math:`c = (a+b)/2`, :math:`d = (b-a)/2`, so
@@ -81,10 +91,13 @@ centres).  The coupling term has :math:`-w_i(\varphi-1)` as its variation in :ma
 
 Linear solver
 -------------
-``linear_solver="lu"`` (default): ``fipy.solvers.scipy.LinearLUSolver`` (exact).  ``"gmres"``:
-scipy GMRES with ``criterion="initial"`` and a tight tolerance; its convergence flag is checked on
-every solve (FiPy's default tolerance accepts wrong answers on these systems, FIPY_NOTES.md) and it
-is tested against LU.
+``linear_solver="lu"`` (default): scipy sparse LU through a subclass of
+``fipy.solvers.scipy.LinearLUSolver`` that factorises and solves on *every* call (FiPy's own
+``_solve_`` returns the initial guess unsolved when its residual is below 1e-5 of a scale, which
+inside sweeps left errors of ~1e-6 relative), plus one refinement step.  ``"gmres"``: scipy GMRES
+with a Jacobi preconditioner, ``criterion="RHS"``, tolerance 1e-13 and a convergence check that raises
+:class:`SolverFailure` (FiPy's default tolerance accepts wrong answers on these systems,
+FIPY_NOTES.md); tested against LU.
 
 Generic mode
 ------------
@@ -222,20 +235,25 @@ class _TimedGMRES(LinearGMRESSolver):
         return x
 
 
-def make_linear_solver(kind: str = "lu", tolerance: float = 1e-12, iterations: int = 2000):
+def make_linear_solver(kind: str = "lu", tolerance: float = 1e-13, iterations: int = 500):
     """The linear solver of one (n, ψ) pair.
 
     Parameters
     ----------
     kind : {"lu", "gmres"}
-        ``"lu"``: scipy sparse LU (exact, default).  ``"gmres"``: scipy GMRES with
-        ``criterion="initial"`` (residual reduced by ``tolerance`` relative to the initial residual)
-        and a convergence check after each solve.
+        ``"lu"``: scipy sparse LU, solved every time (default; :class:`_TimedLU`).
+        ``"gmres"``: scipy GMRES with a Jacobi preconditioner, ``criterion="RHS"`` (residual ≤
+        ``tolerance`` ‖b‖; the "initial" criterion cannot be met once the sweeps have converged) and
+        a convergence check that raises :class:`SolverFailure`.  Measured: it agrees with LU to
+        2e-10 for Δt = 1e-6 s and fails (raises) for Δt = 1e-3 s on a 400-cell disk; it is not
+        competitive on these saddle-point systems and is offered for experiments only.
     """
     if kind == "lu":
         return _TimedLU()
     if kind == "gmres":
-        return _TimedGMRES(tolerance=tolerance, criterion="initial", iterations=iterations)
+        from fipy.solvers.scipy.preconditioners import JacobiPreconditioner
+        return _TimedGMRES(tolerance=tolerance, criterion="RHS", iterations=iterations,
+                           precon=JacobiPreconditioner())
     raise ValueError(f"linear_solver: {kind!r} is not one of {', '.join(LINEAR_SOLVERS)}")
 
 
@@ -636,3 +654,97 @@ class SpeciesSolver:
                "min_zeta": float(zeta.min()), "max_zeta": float(zeta.max())}
         out.update(self.free_energy(phi))
         return out
+
+
+# ---------------------------------------------------------------- generic single-species mode
+class CahnHilliard:
+    r"""Plain Cahn–Hilliard :math:`\partial_t n = \nabla\cdot(M\nabla\mu)`,
+    :math:`\mu = f'(n) - \kappa\nabla^2 n`, :math:`f = h(n-a)^2(b-n)^2`, no flux, on any mesh.
+
+    The same FiPy (n, μ) pair as :class:`SpeciesSolver` with K_r ≡ 1, no reactions and no coupling
+    (backward Euler with the chosen splitting of f′).  Free energy
+    :math:`F = \sum_c A_c f(n_c) + \frac{\kappa}{2}\sum_{f} \frac{|f|}{d_f}(n_L - n_R)^2` is recorded
+    after every step in :attr:`history` (time, F) and logged at DEBUG level.
+
+    Parameters
+    ----------
+    mesh : MembraneMesh or fipy mesh
+    mobility : float
+        M (or its prefactor for ``mobility_law="degenerate"``: M n(1 − n)).
+    well_height : float
+        h.
+    gradient_coefficient : float
+        κ.
+    n0 : float or cell array
+        Initial field.
+    wells : (float, float)
+        The minima (a, b) of f.
+    scheme, stabilization, linear_solver, mobility_law
+        As for :class:`SpeciesSolver`.
+
+    Examples
+    --------
+    PFHub benchmark 1 (h = 5, a = 0.3, b = 0.7, κ = 2, M = 5) on a square:
+
+    >>> from fipy_rafts import build_mesh, MeshSpec                      # doctest: +SKIP
+    >>> mesh = build_mesh(MeshSpec(shape="square", radius=100.0, cell_size=4.0))  # doctest: +SKIP
+    >>> ch = CahnHilliard(mesh, mobility=5.0, well_height=5.0, gradient_coefficient=2.0,
+    ...                   n0=0.5, wells=(0.3, 0.7))                    # doctest: +SKIP
+    >>> info = ch.step(1.0, sweeps=5, tolerance=1e-10)                   # doctest: +SKIP
+    >>> info["free_energy"]                                              # doctest: +SKIP
+    """
+
+    def __init__(self, mesh, *, mobility, well_height, gradient_coefficient, n0, wells=(0.0, 1.0),
+                 scheme="convex-split", stabilization=None, linear_solver="lu",
+                 mobility_law="constant", solver_tolerance=1e-12):
+        self.fmesh = fm = _fipy_mesh(mesh)
+        self.well = DoubleWell(float(well_height), float(wells[0]), float(wells[1]))
+        self.gradient = float(gradient_coefficient)
+        self.cell_areas = np.asarray(fm.cellVolumes)
+        n = CellVariable(mesh=fm, name="n", value=_cell_array(n0, fm.numberOfCells, "n0"), hasOld=True)
+        self._pair = _Pair(n, self.well, self.gradient, mobility, mobility_law, scheme, stabilization,
+                           make_linear_solver(linear_solver, solver_tolerance))
+        self._operator = _TwoPointOperator(fm)
+        v = np.asarray(n.value)
+        self._pair.psi.setValue(self.well.derivative(v) - self.gradient * self._operator.divergence(v))
+        self._pair.psi_accepted = np.array(self._pair.psi.value)
+        self.time = 0.0
+        self.history = [(0.0, self.free_energy()["total"])]
+
+    @property
+    def n(self) -> CellVariable:
+        return self._pair.n
+
+    @property
+    def mu(self) -> CellVariable:
+        return self._pair.psi
+
+    def free_energy(self) -> dict:
+        """``chemical``, ``gradient`` and ``total`` discrete free energy of the current field."""
+        v = np.asarray(self.n.value)
+        chem = float(self.cell_areas @ self.well.energy(v))
+        grad = discrete_gradient_energy(self.fmesh, v, self.gradient)
+        return {"chemical": chem, "gradient": grad, "total": chem + grad}
+
+    def step(self, dt, sweeps=1, tolerance=None) -> dict:
+        """One time step (accepted); returns sweeps, change, timings and ``free_energy``."""
+        prep = solve = 0.0
+        change = np.inf
+        done = 0
+        for done in range(1, int(sweeps) + 1):
+            t0 = time.perf_counter()
+            self._pair.update(1.0, 0.0, 0.0)
+            prep += time.perf_counter() - t0
+            change, tp, ts = self._pair.sweep(dt)
+            prep += tp
+            solve += ts
+            if tolerance is not None and change <= tolerance:
+                break
+        self._pair.accept()
+        self.time += dt
+        energy = self.free_energy()
+        self.history.append((self.time, energy["total"]))
+        log.debug("CH t=%g F=%.10g sweeps=%d change=%.3g", self.time, energy["total"], done, change)
+        return {"sweeps": done, "change": change, "prepare_seconds": prep, "solve_seconds": solve,
+                "converged": tolerance is None or change <= tolerance, "free_energy": energy["total"],
+                "time": self.time}
