@@ -595,12 +595,13 @@ class SpeciesSolver:
         Returns
         -------
         dict
-            ``sweeps``, ``change`` (max |Δn| of the last sweep), ``prepare_seconds`` (FiPy matrix
-            assembly), ``solve_seconds`` (linear solves), ``converged``.
+            ``sweeps``, ``change`` (max |Δn| of the last sweep), ``update_seconds`` (numpy
+            coefficients), ``prepare_seconds`` (FiPy matrix assembly), ``solve_seconds`` (LU
+            factorisation + solve), ``converged``.
         """
         self.alpha = _cell_array(alpha_new, self.n_cells, "alpha")
         self.phi = _cell_array(phi, self.n_cells, "phi")
-        prep = solve = 0.0
+        prep = solve = update = 0.0
         change = np.inf
         done = 0
         for done in range(1, int(sweeps) + 1):
@@ -610,7 +611,7 @@ class SpeciesSolver:
                 xi, zeta = np.asarray(self.xi.value), np.asarray(self.zeta.value)
                 pair.update(self._inverse_kr(xi, zeta), -self.couplings[index] * (self.phi - 1.0),
                             self._rates(xi, zeta, self.alpha)[index])
-                prep += time.perf_counter() - t0
+                update += time.perf_counter() - t0
                 c, tp, ts = pair.sweep(dt)
                 change = max(change, c)
                 prep += tp
@@ -618,8 +619,8 @@ class SpeciesSolver:
             if tolerance is not None and change <= tolerance:
                 break
         converged = tolerance is None or change <= tolerance
-        return {"sweeps": done, "change": change, "prepare_seconds": prep, "solve_seconds": solve,
-                "converged": bool(converged)}
+        return {"sweeps": done, "change": change, "update_seconds": update, "prepare_seconds": prep,
+                "solve_seconds": solve, "converged": bool(converged)}
 
     # ------------------------------------------------------------ coupling outputs
     def kr(self) -> np.ndarray:
