@@ -438,6 +438,14 @@ class SpeciesSolver:
         The fractions at which K_r = 1 (s⁰ = ξ⁰ + ζ⁰); default ``reference``.
     reactions : bool
         False drops Γ_i (pure Cahn–Hilliard with K_r).
+    mobility_law : {"constant", "degenerate"} or None
+        Default ``physics.mobility_law``.
+    solver_tolerance : float
+        Relative tolerance of the GMRES option (LU ignores it).
+    theta : float in [1/2, 1]
+        θ of the transport/kinetics time levels (1: backward Euler, default; 1/2: trapezoidal).
+    alpha0, phi0 : float or cell array
+        α_ξ and φ at the initial time (α0 enters only the θ < 1 old-time part; φ0 the initial ψ).
 
     Notes
     -----
@@ -522,6 +530,21 @@ class SpeciesSolver:
         for pair, rate in zip(self._pairs(), rates):
             transport = self._operator.divergence(pair.psi.value, pair.face_mobility())
             pair.explicit = (1.0 - self.theta) * (transport + rate * np.asarray(pair.n.value))
+
+    @classmethod
+    def from_scene(cls, mesh, scene, **kwargs) -> "SpeciesSolver":
+        """Solver for a :class:`fipy_rafts.scene.Scene`: its parameters, initial fractions (plus the
+        seeded uniform noise of ``initial.noise`` on ξ) and linear solver; ``kwargs`` override."""
+        init = scene.initial
+        n_cells = _fipy_mesh(mesh).numberOfCells
+        xi0 = np.full(n_cells, init.xi)
+        if init.noise > 0:
+            rng = np.random.Generator(np.random.PCG64(init.noise_seed))
+            xi0 = xi0 + init.noise * (2.0 * rng.random(n_cells) - 1.0)
+        options = {"xi0": xi0, "zeta0": init.zeta, "reference": (init.xi, init.zeta),
+                   "linear_solver": scene.solver.linear_solver}
+        options.update(kwargs)
+        return cls(mesh, scene.parameters, **options)
 
     # ------------------------------------------------------------ state
     @property

@@ -409,3 +409,16 @@ def test_pfhub_example_reference_number():
     assert mesh.n_cells == 942
     assert rows[0][1] == pytest.approx(319.04005845, rel=1e-9)   # PFHub BM1: F(0) ≈ 319
     assert rows[-1][1] == pytest.approx(245.22617908, rel=1e-6)
+
+
+def test_from_scene_uses_initial_state_and_noise():
+    from fipy_rafts.scene import scene_from_dict
+    scene = scene_from_dict({"initial": {"xi": 0.12, "zeta": 0.02, "noise": 0.01, "noise_seed": 4},
+                             "parameters": {"density_ratio": 1.2}})
+    mesh = build_mesh(MeshSpec(radius=1.0, cell_size=0.25))
+    sol = SpeciesSolver.from_scene(mesh, scene)
+    xi = sol.state()["xi"]
+    assert np.all(np.abs(xi - 0.12) <= 0.01) and np.ptp(xi) > 0.01
+    assert np.array_equal(xi, SpeciesSolver.from_scene(mesh, scene).state()["xi"])
+    assert sol.reference == (0.12, 0.02)
+    assert np.allclose(sol.kr(), remodelling_jacobian(xi, 0.02, 1.2, 0.12, 0.02))
