@@ -41,8 +41,11 @@ Reactions: :math:`\Gamma_i = r_i n_i` with :math:`r_\xi = \alpha - \delta_\xi - 
 :math:`r_\zeta = -\delta_\zeta + \beta_{\zeta\xi}\xi` as an ``ImplicitSourceTerm(r_i)``: FiPy treats it
 implicitly in the cells where :math:`r_i < 0` (decay, where that stabilises) and moves it to the right
 hand side, evaluated at the latest iterate, where :math:`r_i > 0`.  The other species enters through its
-latest iterate (block Gauss–Seidel, ξ then ζ).  Once the sweeps have converged the step is backward
-Euler, fully implicit, for the reactions.
+latest iterate (block Gauss–Seidel, ξ then ζ).  Once the sweeps have converged the reactions are
+fully implicit (backward Euler for θ = 1, the trapezoidal rule for θ = 1/2, see below).
+
+All coefficients (1/K_r, r_i, the split parts of f′, −w_i(φ − 1), sources) are FiPy CellVariables
+whose values are set from numpy before each sweep; the equations are built once.
 
 Time levels of the transport and reactions (``theta``)
 -----------------------------------------------------
@@ -71,7 +74,9 @@ concave part :math:`f_e = -2 h d^2 m^2`.
 ``"stabilized"``
     :math:`[f'] = f'(n^{old}) + S (n - n^{old})` with :math:`S \ge 0` (default :math:`S = 4hd^2`, the
     largest concave curvature :math:`|\min f''|`); linear in n, one solve per step when nothing else is
-    lagged.
+    lagged.  Energy stability is proved only for S ≥ max|f''|/2 over the range of n (f'' is unbounded
+    for the quartic), so this is a measured, not a proved, property here (stable at Δt = 100× the
+    fastest growth time in the tests).
 ``"explicit"``
     :math:`[f'] = f'(n^{old})`: only for comparisons (it blows up for Δt above the growth time).
 
