@@ -422,3 +422,31 @@ def test_from_scene_uses_initial_state_and_noise():
     assert np.array_equal(xi, SpeciesSolver.from_scene(mesh, scene).state()["xi"])
     assert sol.reference == (0.12, 0.02)
     assert np.allclose(sol.kr(), remodelling_jacobian(xi, 0.02, 1.2, 0.12, 0.02))
+
+
+def test_theta_half_keeps_the_discrete_steady_state():
+    """The explicit half of θ = 1/2 (numpy two-point operator) is FiPy's DiffusionTerm: the θ = 1
+    discrete steady state of the manufactured problem stays stationary under θ = 1/2 steps."""
+    p = dataclasses.replace(Physics(), decay_xi=0.5, decay_zeta=0.5, inhibition_xi=0.2,
+                            activation_zeta=0.2)
+    reference = (0.1, 0.01)
+    fields = [(0.1, (0.03, 0.02)), (0.05, (0.02, -0.01)), (1.0, (0.02, 0.01)), (0.1, (0.05, 0.0))]
+    mesh = build_mesh(MeshSpec(radius=1.0, cell_size=0.2))
+    (s_xi, s_zeta), xi_e, zeta_e, phi_e, alpha_e = _manufactured_sources(p, mesh, 1.0, fields, reference)
+    steady = SpeciesSolver(mesh, p, xi0=xi_e, zeta0=zeta_e, reference=reference)
+    steady.set_sources(s_xi, s_zeta)
+    for _ in range(80):
+        info = steady.solve_step(1e6, alpha_e, phi_e, sweeps=1)
+        steady.accept()
+        if info["change"] < 1e-12:
+            break
+    state = dict(steady.state(), alpha=alpha_e)
+    half = SpeciesSolver(mesh, p, xi0=xi_e, zeta0=zeta_e, reference=reference, theta=0.5)
+    half.set_sources(s_xi, s_zeta)
+    half.set_state(state)
+    for _ in range(3):
+        half.solve_step(0.05, alpha_e, phi_e, sweeps=10, tolerance=1e-12)
+        half.accept()
+    assert np.abs(half.state()["xi"] - state["xi"]).max() < 1e-10
+    assert np.abs(half.state()["zeta"] - state["zeta"]).max() < 1e-10
+    assert np.abs(state["xi"] - xi_e).max() > 1e-5          # not trivially the exact field
