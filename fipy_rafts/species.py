@@ -41,8 +41,21 @@ Reactions: :math:`\Gamma_i = r_i n_i` with :math:`r_\xi = \alpha - \delta_\xi - 
 :math:`r_\zeta = -\delta_\zeta + \beta_{\zeta\xi}\xi` as an ``ImplicitSourceTerm(r_i)``: FiPy treats it
 implicitly in the cells where :math:`r_i < 0` (decay, where that stabilises) and moves it to the right
 hand side, evaluated at the latest iterate, where :math:`r_i > 0`.  The other species enters through its
-latest iterate (block Gauss–Seidel, ξ then ζ).  Once the sweeps have converged the step is backward
-Euler, fully implicit, for the reactions.
+latest iterate (block Gauss–Seidel, ξ then ζ).  Once the sweeps have converged the reactions are
+fully implicit (backward Euler for θ = 1, the trapezoidal rule for θ = 1/2, see below).
+
+All coefficients (1/K_r, r_i, the split parts of f′, −w_i(φ − 1), sources) are FiPy CellVariables
+whose values are set from numpy before each sweep; the equations are built once.
+
+Time levels of the transport and reactions (``theta``)
+-----------------------------------------------------
+The n-equation is a θ-scheme,
+:math:`(n - n^{old})/\Delta t = \theta F(n, \psi) + (1-\theta) F(n^{old}, \psi^{old}) + S_i` with
+:math:`F = \nabla\cdot(M\nabla\psi) + r n`: θ = 1 (default) is backward Euler; θ = 1/2 is the
+trapezoidal rule, second order for the kinetics (the old part uses α at the old time, stored at
+:meth:`SpeciesSolver.accept`).  The ψ-equation always holds at the new time.  θ = 1/2 is *not*
+L-stable and the concave part of f′ below stays first order, so it is meant for accuracy studies of
+the kinetics (the well-mixed check uses θ = 1/2 plus Richardson extrapolation, fourth order).
 
 Time discretisation of the double well (``scheme``)
 ---------------------------------------------------
@@ -61,7 +74,9 @@ concave part :math:`f_e = -2 h d^2 m^2`.
 ``"stabilized"``
     :math:`[f'] = f'(n^{old}) + S (n - n^{old})` with :math:`S \ge 0` (default :math:`S = 4hd^2`, the
     largest concave curvature :math:`|\min f''|`); linear in n, one solve per step when nothing else is
-    lagged.
+    lagged.  Energy stability is proved only for S ≥ max|f''|/2 over the range of n (f'' is unbounded
+    for the quartic), so this is a measured, not a proved, property here (stable at Δt = 100× the
+    fastest growth time in the tests).
 ``"explicit"``
     :math:`[f'] = f'(n^{old})`: only for comparisons (it blows up for Δt above the growth time).
 
@@ -81,10 +96,13 @@ centres).  The coupling term has :math:`-w_i(\varphi-1)` as its variation in :ma
 
 Linear solver
 -------------
-``linear_solver="lu"`` (default): ``fipy.solvers.scipy.LinearLUSolver`` (exact).  ``"gmres"``:
-scipy GMRES with ``criterion="initial"`` and a tight tolerance; its convergence flag is checked on
-every solve (FiPy's default tolerance accepts wrong answers on these systems, FIPY_NOTES.md) and it
-is tested against LU.
+``linear_solver="lu"`` (default): scipy sparse LU through a subclass of
+``fipy.solvers.scipy.LinearLUSolver`` that factorises and solves on *every* call (FiPy's own
+``_solve_`` returns the initial guess unsolved when its residual is below 1e-5 of a scale, which
+inside sweeps left errors of ~1e-6 relative), plus one refinement step.  ``"gmres"``: scipy GMRES
+with a Jacobi preconditioner, ``criterion="RHS"``, tolerance 1e-13 and a convergence check that raises
+:class:`SolverFailure` (FiPy's default tolerance accepts wrong answers on these systems,
+FIPY_NOTES.md); tested against LU.
 
 Generic mode
 ------------
@@ -222,20 +240,25 @@ class _TimedGMRES(LinearGMRESSolver):
         return x
 
 
-def make_linear_solver(kind: str = "lu", tolerance: float = 1e-12, iterations: int = 2000):
+def make_linear_solver(kind: str = "lu", tolerance: float = 1e-13, iterations: int = 500):
     """The linear solver of one (n, ψ) pair.
 
     Parameters
     ----------
     kind : {"lu", "gmres"}
-        ``"lu"``: scipy sparse LU (exact, default).  ``"gmres"``: scipy GMRES with
-        ``criterion="initial"`` (residual reduced by ``tolerance`` relative to the initial residual)
-        and a convergence check after each solve.
+        ``"lu"``: scipy sparse LU, solved every time (default; :class:`_TimedLU`).
+        ``"gmres"``: scipy GMRES with a Jacobi preconditioner, ``criterion="RHS"`` (residual ≤
+        ``tolerance`` ‖b‖; the "initial" criterion cannot be met once the sweeps have converged) and
+        a convergence check that raises :class:`SolverFailure`.  Measured: it agrees with LU to
+        2e-10 for Δt = 1e-6 s and fails (raises) for Δt = 1e-3 s on a 400-cell disk; it is not
+        competitive on these saddle-point systems and is offered for experiments only.
     """
     if kind == "lu":
         return _TimedLU()
     if kind == "gmres":
-        return _TimedGMRES(tolerance=tolerance, criterion="initial", iterations=iterations)
+        from fipy.solvers.scipy.preconditioners import JacobiPreconditioner
+        return _TimedGMRES(tolerance=tolerance, criterion="RHS", iterations=iterations,
+                           precon=JacobiPreconditioner())
     raise ValueError(f"linear_solver: {kind!r} is not one of {', '.join(LINEAR_SOLVERS)}")
 
 
@@ -420,6 +443,14 @@ class SpeciesSolver:
         The fractions at which K_r = 1 (s⁰ = ξ⁰ + ζ⁰); default ``reference``.
     reactions : bool
         False drops Γ_i (pure Cahn–Hilliard with K_r).
+    mobility_law : {"constant", "degenerate"} or None
+        Default ``physics.mobility_law``.
+    solver_tolerance : float
+        Relative tolerance of the GMRES option (LU ignores it).
+    theta : float in [1/2, 1]
+        θ of the transport/kinetics time levels (1: backward Euler, default; 1/2: trapezoidal).
+    alpha0, phi0 : float or cell array
+        α_ξ and φ at the initial time (α0 enters only the θ < 1 old-time part; φ0 the initial ψ).
 
     Notes
     -----
@@ -505,6 +536,21 @@ class SpeciesSolver:
             transport = self._operator.divergence(pair.psi.value, pair.face_mobility())
             pair.explicit = (1.0 - self.theta) * (transport + rate * np.asarray(pair.n.value))
 
+    @classmethod
+    def from_scene(cls, mesh, scene, **kwargs) -> "SpeciesSolver":
+        """Solver for a :class:`fipy_rafts.scene.Scene`: its parameters, initial fractions (plus the
+        seeded uniform noise of ``initial.noise`` on ξ) and linear solver; ``kwargs`` override."""
+        init = scene.initial
+        n_cells = _fipy_mesh(mesh).numberOfCells
+        xi0 = np.full(n_cells, init.xi)
+        if init.noise > 0:
+            rng = np.random.Generator(np.random.PCG64(init.noise_seed))
+            xi0 = xi0 + init.noise * (2.0 * rng.random(n_cells) - 1.0)
+        options = {"xi0": xi0, "zeta0": init.zeta, "reference": (init.xi, init.zeta),
+                   "linear_solver": scene.solver.linear_solver}
+        options.update(kwargs)
+        return cls(mesh, scene.parameters, **options)
+
     # ------------------------------------------------------------ state
     @property
     def xi(self) -> CellVariable:
@@ -577,12 +623,13 @@ class SpeciesSolver:
         Returns
         -------
         dict
-            ``sweeps``, ``change`` (max |Δn| of the last sweep), ``prepare_seconds`` (FiPy matrix
-            assembly), ``solve_seconds`` (linear solves), ``converged``.
+            ``sweeps``, ``change`` (max |Δn| of the last sweep), ``update_seconds`` (numpy
+            coefficients), ``prepare_seconds`` (FiPy matrix assembly), ``solve_seconds`` (LU
+            factorisation + solve), ``converged``.
         """
         self.alpha = _cell_array(alpha_new, self.n_cells, "alpha")
         self.phi = _cell_array(phi, self.n_cells, "phi")
-        prep = solve = 0.0
+        prep = solve = update = 0.0
         change = np.inf
         done = 0
         for done in range(1, int(sweeps) + 1):
@@ -592,7 +639,7 @@ class SpeciesSolver:
                 xi, zeta = np.asarray(self.xi.value), np.asarray(self.zeta.value)
                 pair.update(self._inverse_kr(xi, zeta), -self.couplings[index] * (self.phi - 1.0),
                             self._rates(xi, zeta, self.alpha)[index])
-                prep += time.perf_counter() - t0
+                update += time.perf_counter() - t0
                 c, tp, ts = pair.sweep(dt)
                 change = max(change, c)
                 prep += tp
@@ -600,8 +647,8 @@ class SpeciesSolver:
             if tolerance is not None and change <= tolerance:
                 break
         converged = tolerance is None or change <= tolerance
-        return {"sweeps": done, "change": change, "prepare_seconds": prep, "solve_seconds": solve,
-                "converged": bool(converged)}
+        return {"sweeps": done, "change": change, "update_seconds": update, "prepare_seconds": prep,
+                "solve_seconds": solve, "converged": bool(converged)}
 
     # ------------------------------------------------------------ coupling outputs
     def kr(self) -> np.ndarray:
@@ -636,3 +683,97 @@ class SpeciesSolver:
                "min_zeta": float(zeta.min()), "max_zeta": float(zeta.max())}
         out.update(self.free_energy(phi))
         return out
+
+
+# ---------------------------------------------------------------- generic single-species mode
+class CahnHilliard:
+    r"""Plain Cahn–Hilliard :math:`\partial_t n = \nabla\cdot(M\nabla\mu)`,
+    :math:`\mu = f'(n) - \kappa\nabla^2 n`, :math:`f = h(n-a)^2(b-n)^2`, no flux, on any mesh.
+
+    The same FiPy (n, μ) pair as :class:`SpeciesSolver` with K_r ≡ 1, no reactions and no coupling
+    (backward Euler with the chosen splitting of f′).  Free energy
+    :math:`F = \sum_c A_c f(n_c) + \frac{\kappa}{2}\sum_{f} \frac{|f|}{d_f}(n_L - n_R)^2` is recorded
+    after every step in :attr:`history` (time, F) and logged at DEBUG level.
+
+    Parameters
+    ----------
+    mesh : MembraneMesh or fipy mesh
+    mobility : float
+        M (or its prefactor for ``mobility_law="degenerate"``: M n(1 − n)).
+    well_height : float
+        h.
+    gradient_coefficient : float
+        κ.
+    n0 : float or cell array
+        Initial field.
+    wells : (float, float)
+        The minima (a, b) of f.
+    scheme, stabilization, linear_solver, mobility_law
+        As for :class:`SpeciesSolver`.
+
+    Examples
+    --------
+    PFHub benchmark 1 (h = 5, a = 0.3, b = 0.7, κ = 2, M = 5) on a square:
+
+    >>> from fipy_rafts import build_mesh, MeshSpec                      # doctest: +SKIP
+    >>> mesh = build_mesh(MeshSpec(shape="square", radius=100.0, cell_size=4.0))  # doctest: +SKIP
+    >>> ch = CahnHilliard(mesh, mobility=5.0, well_height=5.0, gradient_coefficient=2.0,
+    ...                   n0=0.5, wells=(0.3, 0.7))                    # doctest: +SKIP
+    >>> info = ch.step(1.0, sweeps=5, tolerance=1e-10)                   # doctest: +SKIP
+    >>> info["free_energy"]                                              # doctest: +SKIP
+    """
+
+    def __init__(self, mesh, *, mobility, well_height, gradient_coefficient, n0, wells=(0.0, 1.0),
+                 scheme="convex-split", stabilization=None, linear_solver="lu",
+                 mobility_law="constant", solver_tolerance=1e-12):
+        self.fmesh = fm = _fipy_mesh(mesh)
+        self.well = DoubleWell(float(well_height), float(wells[0]), float(wells[1]))
+        self.gradient = float(gradient_coefficient)
+        self.cell_areas = np.asarray(fm.cellVolumes)
+        n = CellVariable(mesh=fm, name="n", value=_cell_array(n0, fm.numberOfCells, "n0"), hasOld=True)
+        self._pair = _Pair(n, self.well, self.gradient, mobility, mobility_law, scheme, stabilization,
+                           make_linear_solver(linear_solver, solver_tolerance))
+        self._operator = _TwoPointOperator(fm)
+        v = np.asarray(n.value)
+        self._pair.psi.setValue(self.well.derivative(v) - self.gradient * self._operator.divergence(v))
+        self._pair.psi_accepted = np.array(self._pair.psi.value)
+        self.time = 0.0
+        self.history = [(0.0, self.free_energy()["total"])]
+
+    @property
+    def n(self) -> CellVariable:
+        return self._pair.n
+
+    @property
+    def mu(self) -> CellVariable:
+        return self._pair.psi
+
+    def free_energy(self) -> dict:
+        """``chemical``, ``gradient`` and ``total`` discrete free energy of the current field."""
+        v = np.asarray(self.n.value)
+        chem = float(self.cell_areas @ self.well.energy(v))
+        grad = discrete_gradient_energy(self.fmesh, v, self.gradient)
+        return {"chemical": chem, "gradient": grad, "total": chem + grad}
+
+    def step(self, dt, sweeps=1, tolerance=None) -> dict:
+        """One time step (accepted); returns sweeps, change, timings and ``free_energy``."""
+        prep = solve = 0.0
+        change = np.inf
+        done = 0
+        for done in range(1, int(sweeps) + 1):
+            t0 = time.perf_counter()
+            self._pair.update(1.0, 0.0, 0.0)
+            prep += time.perf_counter() - t0
+            change, tp, ts = self._pair.sweep(dt)
+            prep += tp
+            solve += ts
+            if tolerance is not None and change <= tolerance:
+                break
+        self._pair.accept()
+        self.time += dt
+        energy = self.free_energy()
+        self.history.append((self.time, energy["total"]))
+        log.debug("CH t=%g F=%.10g sweeps=%d change=%.3g", self.time, energy["total"], done, change)
+        return {"sweeps": done, "change": change, "prepare_seconds": prep, "solve_seconds": solve,
+                "converged": tolerance is None or change <= tolerance, "free_energy": energy["total"],
+                "time": self.time}
