@@ -239,10 +239,14 @@ class Simulation:
                     self._stop(f"non-finite values at t = {self.t:.6g} s with dt at its minimum")
                 continue
             err = ctl.error(y_new, y_n, self.y_prev, dt, self.dt_prev) if ctl.adaptive else 0.0
-            if ctl.adaptive and err > 1.0 and dt > T.dt_min * (1 + 1e-9):
+            if ctl.adaptive and err > 1.0:
                 self.stepper.reject()
                 self.rejected += 1
                 self.rejected_since_last += 1
+                if dt <= T.dt_min * (1 + 1e-9):
+                    self._stop(f"time step reached dt_min = {T.dt_min:g} s at t = {self.t:.6g} s with the error "
+                               f"estimate still {err:.3g} x the tolerance {ctl.tolerance:g}: the dynamics is "
+                               "faster than dt_min (check `fipy-rafts analyze` for the growth time)")
                 self.dt = max(ctl.next_dt(dt, err), T.dt_min)
                 continue
             self.stepper.accept(dt)
