@@ -1,0 +1,170 @@
+"""P1 assembly with exact Jacobians from complex-step pointwise linearisation.
+
+For a pointwise residual ``Res[i, m](Z)`` (field ``i``; ``m = 0`` the
+coefficient of the test value, ``m = 1, 2`` of its gradient) and the
+augmented P1 test functions ``T[a, m] = (φ_a, ∂_1φ_a, ∂_2φ_a)`` at each
+quadrature point, the element residual and Jacobian are
+
+.. math::
+
+    R_{a i} = \\sum_q w_q\\, T_{q,a m}\\, \\mathrm{Res}_{q, i m},\\qquad
+    K_{a i, b j} = \\sum_q w_q\\, T_{q,a m}\\, M_{q, i m, j n}\\, T_{q, b n},\\qquad
+    M_{q, i m, j n} = \\frac{\\partial \\mathrm{Res}_{i m}}{\\partial Z_{j n}}(Z_q)
+
+where ``Z[j, n] = Σ_b T[b, n] U_{b j}`` and ``M`` comes from complex steps:
+``M[:, :, j, n] = Im Res(Z + i h e_{jn}) / h`` (no subtractive cancellation,
+so exact to round-off for ``h = 1e-30``).  The bulk and the rim (facet) terms
+use the same code with skfem's :class:`~skfem.Basis` and
+:class:`~skfem.FacetBasis` (the facet basis carries the adjacent triangle's
+full gradient, which the follower traction needs for det F0).
+
+The global matrix has a fixed pattern: :class:`SparsePattern` maps every
+local entry to its slot in the CSC data array once, so each Newton iteration
+is one ``np.bincount``.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["QuadratureData", "element_data", "facet_data", "linearize", "SparsePattern", "dof_map"]
+
+COMPLEX_STEP = 1e-30
+
+
+@dataclasses.dataclass
+class QuadratureData:
+    """Augmented P1 test functions at quadrature points of elements or rim facets.
+
+    Attributes
+    ----------
+    T : (n, q, 3, 3)   T[e, q, a, m]: value (m = 0) and gradient (m = 1, 2) of local hat a
+    dx : (n, q)        quadrature weights times Jacobians (area or length)
+    nodes : (n, 3)     global node of local hat a
+    X : (n, q, 2)      reference coordinates of the points
+    N : (n, q, 2) or None   outward facet normals (facets only)
+    element : (n,)     the triangle each row belongs to
+    """
+    T: np.ndarray
+    dx: np.ndarray
+    nodes: np.ndarray
+    X: np.ndarray
+    N: np.ndarray | None
+    element: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.T.shape[0]
+
+    def interpolate(self, U):
+        """Z[e, q, i, m] from nodal values U (n_nodes, n_fields)."""
+        return np.einsum("eqam,eai->eqim", self.T, U[self.nodes], optimize=True)
+
+
+def _from_basis(basis, normals=None, element=None):
+    vals = np.stack([basis.basis[a][0].value for a in range(3)], axis=-1)          # (n, q, a)
+    grads = np.stack([basis.basis[a][0].grad for a in range(3)], axis=-1)          # (2, n, q, a)
+    T = np.concatenate([vals[..., None], np.moveaxis(grads, 0, -1)], axis=-1)      # (n, q, a, 3)
+    X = np.moveaxis(basis.global_coordinates().value, 0, -1)
+    return QuadratureData(T=np.ascontiguousarray(T), dx=np.asarray(basis.dx), nodes=basis.element_dofs.T.copy(),
+                          X=X, N=normals, element=element)
+
+
+def element_data(skmesh, intorder=4) -> QuadratureData:
+    """Bulk quadrature data on a :class:`skfem.MeshTri` (P1)."""
+    from skfem import Basis, ElementTriP1
+    basis = Basis(skmesh, ElementTriP1(), intorder=intorder)
+    return _from_basis(basis, element=np.arange(skmesh.t.shape[1]))
+
+
+def facet_data(skmesh, intorder=4) -> QuadratureData:
+    """Rim quadrature data: boundary facets, with the adjacent triangle's hats and gradients."""
+    from skfem import ElementTriP1, FacetBasis
+    facets = skmesh.boundary_facets()
+    fb = FacetBasis(skmesh, ElementTriP1(), facets=facets, intorder=intorder)
+    normals = np.moveaxis(fb.normals.value, 0, -1)
+    element = skmesh.f2t[0, facets]
+    return _from_basis(fb, normals=normals, element=element)
+
+
+def linearize(func, Z, want_jacobian=True, h=COMPLEX_STEP):
+    """Residual coefficients and their exact derivatives by complex step.
+
+    Parameters
+    ----------
+    func : callable Zf -> Res on field-first arrays (nf, 3, ...); complex-analytic in Zf
+    Z : real array (n, q, nf, 3)
+
+    Returns
+    -------
+    Res : (n, q, nf, 3)
+    M : (n, q, nf, 3, nf, 3) or None, ``M[e, q, i, m, j, l] = ∂Res[i, m]/∂Z[j, l]``
+    """
+    Zf = np.ascontiguousarray(np.moveaxis(Z, (2, 3), (0, 1)))  # (nf, 3, n, q)
+    if not want_jacobian:
+        return np.moveaxis(np.asarray(func(Zf)).real, (0, 1), (2, 3)), None
+    nf = Z.shape[-2]
+    k = nf * 3
+    Zb = np.empty(Zf.shape[:2] + (k,) + Zf.shape[2:], dtype=complex)  # (nf, 3, k, n, q)
+    Zb[...] = Zf[:, :, None]
+    for j in range(nf):
+        for m in range(3):
+            Zb[j, m, j * 3 + m] += 1j * h
+    out = func(Zb)  # (nf, 3, k, n, q)
+    Res = np.moveaxis(out[:, :, 0].real, (0, 1), (2, 3))
+    M = np.moveaxis(out.imag, (0, 1, 2), (2, 3, 4)) / h  # (n, q, nf, 3, k)
+    return Res, M.reshape(M.shape[:-1] + (nf, 3))
+
+
+def dof_map(nodes, n_nodes, n_fields, ordering="interleaved"):
+    """Global dof of (node, field): interleaved ``n_fields*node + i`` or blocked ``i*n_nodes + node``."""
+    nodes = np.asarray(nodes)
+    i = np.arange(n_fields)
+    if ordering == "interleaved":
+        return nodes[..., None] * n_fields + i
+    if ordering == "blocked":
+        return i * n_nodes + nodes[..., None]
+    raise ValueError(f"ordering {ordering!r}: expected 'interleaved' or 'blocked'")
+
+
+class SparsePattern:
+    """Fixed CSC pattern of the bordered Jacobian and the slot of every local entry.
+
+    Parameters
+    ----------
+    groups : list of (rows, cols) integer arrays of equal shape
+        Global row/column indices of each group of entries (element blocks,
+        facet blocks, constraint borders).
+    size : int
+    """
+
+    def __init__(self, groups, size):
+        self.size = int(size)
+        keys = [np.asarray(c, dtype=np.int64).ravel() * size + np.asarray(r, dtype=np.int64).ravel()
+                for r, c in groups]
+        allkeys = np.concatenate(keys)
+        unique, inverse = np.unique(allkeys, return_inverse=True)
+        self.nnz = len(unique)
+        self.indices = (unique % size).astype(np.int32)
+        cols = unique // size
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=size))]).astype(np.int32)
+        self.slots = []
+        start = 0
+        for k in keys:
+            self.slots.append(inverse[start:start + len(k)])
+            start += len(k)
+
+    def new_data(self):
+        return np.zeros(self.nnz)
+
+    def add(self, data, group, values, offset=0):
+        """Add ``values`` (entries ``offset ...`` of group ``group``, in its order) into ``data``."""
+        values = np.asarray(values).ravel()
+        slots = self.slots[group][offset:offset + values.size]
+        data += np.bincount(slots, weights=values, minlength=self.nnz)
+
+    def matrix(self, data):
+        """The CSC matrix with these data."""
+        return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.size, self.size))

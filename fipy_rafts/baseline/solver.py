@@ -1,0 +1,542 @@
+"""Monolithic P1 finite-element baseline: one Newton solve for all fields per time step.
+
+Discretisation
+--------------
+* Space: P1 (linear) triangles on the Gmsh mesh of :func:`fipy_rafts.mesh.build_mesh`
+  (``MembraneMesh.vertices`` / ``.triangles``), six nodal unknowns
+  ``(u1, u2, ξ, μ_ξ, ζ, μ_ζ)`` (mixed P1–P1 Cahn–Hilliard with μ as unknown), total-Lagrangian
+  weak forms on the reference disk (:mod:`fipy_rafts.baseline.pointwise`), quadrature of
+  order ``quadrature_order`` (default 4, six points) in the triangles and on the rim facets.
+* Rigid modes: three Lagrange multipliers λ enforce ``∫ u1 dA = ∫ u2 dA = 0`` and zero mean
+  rotation ``∫ ½(∂1u2 − ∂2u1) dA = 0`` (bordered Jacobian; each constraint row is scaled to a
+  largest entry G). At a converged state λ are the reactions of the constraints (≈ 0 when the
+  follower load is balanced).
+* Time: BDF1 (backward Euler) or variable-step BDF2, fully implicit: reactions, ligand source
+  α(t_{n+1}), viscosity η(tr C_{n+1}) and the follower traction all at the new time level.
+  ``Ż ≈ a0 Z_{n+1} + a1 Z_n + a2 Z_{n-1}``; BDF2 with ω = Δt_n/Δt_{n−1}:
+  ``a0 = (1+2ω)/((1+ω)Δt)``, ``a1 = −(1+ω)/Δt``, ``a2 = ω²/((1+ω)Δt)`` (the first step is BDF1).
+* Newton: exact Jacobian (complex-step linearisation of the pointwise residual,
+  :func:`~fipy_rafts.baseline.assembly.linearize`), backtracking line search on the
+  Jacobi-scaled residual merit ``‖R_i /(|J_ii| s_f)‖₂/√n`` (``s_f`` field scales, below), and
+  convergence when the scaled update ``max_f ‖δU_f‖∞ / s_f ≤ solver.newton_tolerance``.
+  Field scales ``s_f = max(‖U_f‖∞, floor_f)`` with floors 10⁻³R (u), 10⁻³ (n), 10⁻³·max(G, 1/(2ε)) (μ).
+* Time-step control (``time.adaptive``): local error of BDF1 estimated from the linear
+  predictor, ``e ≈ Δt_n/(Δt_n + Δt_{n−1}) (U_{n+1} − U^{pred})`` (BDF2: ``(2/9)·(U_{n+1} − U^{pred,quad})``,
+  the constant-step factor), in a weighted RMS norm over u, ξ, ζ with ``atol_f = tol·s_f`` and
+  ``rtol = tol``; accept when ≤ 1, next ``Δt ← Δt·min(2, max(0.2, 0.9 e^{−1/(p+1)}))`` within
+  ``[dt_min, dt_max]``; a failed Newton halves the step.
+
+Initial state: u = 0, ξ = ξ⁰ (+ uniform noise in [−a, a] at the nodes, ``initial.noise``,
+numpy PCG64 with ``initial.noise_seed``: the nodes are not the FiPy cells, so a noisy run is not
+the staggered solver's realisation), ζ = ζ⁰, μ_i = f′(n_i) (μ has no time derivative: the first
+Newton solve makes it consistent).
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time as _time
+
+import numpy as np
+import scipy.sparse as sp
+
+from .. import kinetics
+from ..ligand import make_ligand
+from .assembly import SparsePattern, dof_map, element_data, facet_data, linearize
+from .linear import LinearSolver, LinearSolverOptions
+from .pointwise import (MU_XI, MU_ZETA, N_FIELDS, U1, U2, XI, ZETA, PointParameters, bulk_residual,
+                        eta_of_trC, kinematics, rim_residual)
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun"]
+
+
+@dataclasses.dataclass
+class StepInfo:
+    """Outcome of one time step.
+
+    ``residuals`` is the scaled residual merit at every Newton iterate (the last entry at the
+    accepted state), ``raw_residuals`` the plain 2-norm of the residual vector, ``updates`` the
+    scaled update norms, ``damping`` the line-search factors."""
+    t: float
+    dt: float
+    converged: bool
+    iterations: int
+    residuals: list
+    raw_residuals: list
+    updates: list
+    damping: list
+    multipliers: np.ndarray
+    seconds: float
+    linear_seconds: float
+    error_estimate: float | None = None
+    message: str = ""
+
+
+class MonolithicSolver:
+    """All six P1 fields in one Newton solve per time step.
+
+    Parameters
+    ----------
+    mesh : MembraneMesh
+    scene : Scene
+        Physics, viscosity law, ligand source, initial state, time and solver sections.
+        ``scene.scene.model`` must be ``"full"`` or ``"mechanics"`` (species held fixed).
+    linear_solver : LinearSolverOptions, str or None
+        Options of the direct solve (a string is the ``method``).
+    time_scheme : {"bdf1", "bdf2"}
+    quadrature_order : int
+    ordering : {"interleaved", "blocked"}
+        Global dof numbering (node-major or field-major).
+    chunk_size : int
+        Triangles linearised at once (memory ~ 2.5 kB × quadrature points × chunk).
+    body_force, rim_traction : callables or None
+        Manufactured loads for verification: ``body_force(X) -> (..., 2)`` and
+        ``rim_traction(X, N) -> (..., 2)`` at reference points (added to the physics).
+    law : ViscosityLaw or None
+        Overrides the scene's law (any object with ``value``/``derivative`` of tr C).
+
+    Examples
+    --------
+    >>> solver = MonolithicSolver(build_mesh(scene.mesh_spec()), scene)   # doctest: +SKIP
+    >>> info = solver.step(1.0); info.converged, info.residuals           # doctest: +SKIP
+    >>> cells = solver.cell_fields()                                      # doctest: +SKIP
+    """
+
+    def __init__(self, mesh, scene, *, linear_solver=None, time_scheme="bdf1", quadrature_order=4,
+                 ordering="interleaved", chunk_size=2048, body_force=None, rim_traction=None, law=None):
+        from skfem import MeshTri
+
+        if time_scheme not in ("bdf1", "bdf2"):
+            raise ValueError(f"time_scheme {time_scheme!r}: expected 'bdf1' or 'bdf2'")
+        self.mesh = mesh
+        self.scene = scene
+        self.prm = PointParameters.from_scene(scene, law=law)
+        self.time_scheme = time_scheme
+        self.chunk_size = int(chunk_size)
+        if isinstance(linear_solver, str):
+            linear_solver = LinearSolverOptions(method=linear_solver)
+        self.linear = LinearSolver(linear_solver)
+        self.skmesh = MeshTri(np.asarray(mesh.vertices, float).T.copy(), np.asarray(mesh.triangles).T.copy())
+        self.elem = element_data(self.skmesh, quadrature_order)
+        self.rim = facet_data(self.skmesh, quadrature_order)
+        self.n_nodes = self.skmesh.p.shape[1]
+        self.n_field_dofs = N_FIELDS * self.n_nodes
+        self.size = self.n_field_dofs + 3
+        self.ordering = ordering
+        self.dofs = dof_map(np.arange(self.n_nodes), self.n_nodes, N_FIELDS, ordering)  # (n_nodes, 6)
+        self.radius = float(np.max(np.linalg.norm(mesh.vertices, axis=1)))
+        self._build_constraints()
+        self._build_pattern()
+        self._body = None if body_force is None else np.asarray(body_force(self.elem.X), float)
+        self._rim_extra = None if rim_traction is None else np.asarray(rim_traction(self.rim.X, self.rim.N), float)
+        self._build_ligand()
+        self.reset()
+
+    # ------------------------------------------------------------------ setup
+    def _build_ligand(self):
+        sc = self.scene
+        cfg = sc.ligand
+        shape = sc.mesh.shape
+        if cfg.pattern == "file":
+            src = make_ligand(cfg, sc.parameters, points=self.mesh.cell_centers, weights=self.mesh.cell_areas,
+                              domain_radius=sc.mesh.radius, shape=shape)
+            self._pattern = np.repeat(src.pattern[:, None], self.elem.dx.shape[1], axis=1)
+        else:
+            src = make_ligand(cfg, sc.parameters, points=self.elem.X.reshape(-1, 2),
+                              weights=self.elem.dx.ravel(), domain_radius=sc.mesh.radius, shape=shape)
+            self._pattern = src.pattern.reshape(self.elem.dx.shape)
+        self.ligand = src
+
+    def alpha(self, t):
+        """α_ξ at the element quadrature points, (n_triangles, n_points)."""
+        return self.ligand.amplitude(t) * self._pattern
+
+    def _build_constraints(self):
+        """Scaled rigid-mode rows B (3, n_field_dofs): mean u1, mean u2, mean rotation."""
+        e = self.elem
+        w = e.dx  # (n, q)
+        lumped = np.bincount(e.nodes.ravel(), weights=np.einsum("eqa,eq->ea", e.T[..., 0], w).ravel(),
+                             minlength=self.n_nodes)
+        d1 = np.bincount(e.nodes.ravel(), weights=np.einsum("eqa,eq->ea", e.T[..., 1], w).ravel(),
+                         minlength=self.n_nodes)
+        d2 = np.bincount(e.nodes.ravel(), weights=np.einsum("eqa,eq->ea", e.T[..., 2], w).ravel(),
+                         minlength=self.n_nodes)
+        G = self.prm.shear_modulus
+        rows, cols, vals = [], [], []
+        for k, (field, weights) in enumerate([(U1, lumped), (U2, lumped)]):
+            rows.append(np.full(self.n_nodes, k))
+            cols.append(self.dofs[:, field])
+            vals.append(weights * G / np.max(np.abs(weights)))
+        rot_scale = G / max(np.max(np.abs(d1)), np.max(np.abs(d2)))
+        rows += [np.full(self.n_nodes, 2), np.full(self.n_nodes, 2)]
+        cols += [self.dofs[:, U1], self.dofs[:, U2]]
+        vals += [-d2 * rot_scale, d1 * rot_scale]  # ∝ ∫ (∂1u2 − ∂2u1) dA
+        rows, cols, vals = (np.concatenate(x) for x in (rows, cols, vals))
+        keep = vals != 0
+        self.B = sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(3, self.n_field_dofs))
+        self._B_coo = self.B.tocoo()
+
+    def _build_pattern(self):
+        def block(data):
+            d = self.dofs[data.nodes]  # (n, 3, 6)
+            n = d.shape[0]
+            rows = np.broadcast_to(d[:, :, :, None, None], (n, 3, N_FIELDS, 3, N_FIELDS))
+            cols = np.broadcast_to(d[:, None, None, :, :], (n, 3, N_FIELDS, 3, N_FIELDS))
+            return rows, cols
+        c = self._B_coo
+        groups = [block(self.elem), block(self.rim),
+                  (self.n_field_dofs + c.row, c.col), (c.col, self.n_field_dofs + c.row)]
+        self.pattern = SparsePattern(groups, self.size)
+
+    # ------------------------------------------------------------------ state
+    def initial_state(self):
+        """Nodal fields (n_nodes, 6) and multipliers of the scene's initial state."""
+        ini = self.scene.initial
+        U = np.zeros((self.n_nodes, N_FIELDS))
+        U[:, XI] = ini.xi
+        if ini.noise > 0:
+            rng = np.random.Generator(np.random.PCG64(ini.noise_seed))
+            U[:, XI] += rng.uniform(-ini.noise, ini.noise, self.n_nodes)
+        U[:, ZETA] = ini.zeta
+        U[:, MU_XI] = kinetics.double_well_derivative(U[:, XI], self.prm.epsilon)
+        U[:, MU_ZETA] = kinetics.double_well_derivative(U[:, ZETA], self.prm.epsilon)
+        return U, np.zeros(3)
+
+    def reset(self, t=0.0):
+        self.U, self.lam = self.initial_state()
+        self.t = float(t)
+        self.U_prev = None
+        self.dt_prev = None
+        self.steps = 0
+
+    def state(self) -> dict:
+        """A copy of everything :meth:`step` depends on."""
+        return {"t": self.t, "U": self.U.copy(), "lam": self.lam.copy(),
+                "U_prev": None if self.U_prev is None else self.U_prev.copy(), "dt_prev": self.dt_prev,
+                "steps": self.steps}
+
+    def set_state(self, state: dict):
+        self.t = float(state["t"])
+        self.U = np.array(state["U"], dtype=float).reshape(self.n_nodes, N_FIELDS)
+        self.lam = np.array(state.get("lam", np.zeros(3)), dtype=float)
+        self.U_prev = None if state.get("U_prev") is None else np.array(state["U_prev"], dtype=float)
+        self.dt_prev = state.get("dt_prev")
+        self.steps = int(state.get("steps", 0))
+
+    def set_fields(self, **fields):
+        """Set nodal fields by name (u1, u2, xi, mu_xi, zeta, mu_zeta) and drop the BDF history."""
+        from .pointwise import FIELD_NAMES
+        for name, value in fields.items():
+            self.U[:, FIELD_NAMES.index(name)] = value
+        self.U_prev = None
+        self.dt_prev = None
+
+    # ------------------------------------------------------------------ assembly
+    def _bdf(self, dt):
+        if self.time_scheme == "bdf2" and self.U_prev is not None and self.dt_prev:
+            w = dt / self.dt_prev
+            return (1 + 2 * w) / ((1 + w) * dt), -(1 + w) / dt, w * w / ((1 + w) * dt)
+        return 1.0 / dt, -1.0 / dt, 0.0
+
+    def _history(self, coeffs):
+        a0, a1, a2 = coeffs
+        hist = a1 * self.elem.interpolate(self.U)
+        if a2:
+            hist += a2 * self.elem.interpolate(self.U_prev)
+        return hist
+
+    def assemble(self, U, lam, a0, hist, alpha, want_jacobian=True):
+        """Residual vector (size n_field_dofs + 3) and, optionally, the CSC Jacobian."""
+        R = np.zeros(self.size)
+        data = self.pattern.new_data() if want_jacobian else None
+        e = self.elem
+        prm = self.prm
+        for start in range(0, e.n, self.chunk_size):
+            sl = slice(start, min(start + self.chunk_size, e.n))
+            T, w, nodes = e.T[sl], e.dx[sl], e.nodes[sl]
+            Z = np.einsum("eqam,eai->eqim", T, U[nodes], optimize=True)
+            h = np.ascontiguousarray(np.moveaxis(hist[sl], (2, 3), (0, 1)))
+            al = alpha[sl]
+            body = None if self._body is None else np.moveaxis(self._body[sl], -1, 0)
+            if want_jacobian:  # perturbation axis before (n, q)
+                h, al = h[:, :, None], al[None]
+                body = None if body is None else body[:, None]
+            Res, M = linearize(lambda Zc: bulk_residual(Zc, a0 * Zc + h, al, prm, body), Z, want_jacobian)
+            Rloc = np.einsum("eqam,eq,eqim->eai", T, w, Res, optimize=True)
+            R += np.bincount(self.dofs[nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
+            if want_jacobian:
+                K = np.einsum("eqam,eq,eqimjn,eqbn->eaibj", T, w, M, T, optimize=True)
+                self.pattern.add(data, 0, K, offset=start * K[0].size)
+        f = self.rim
+        Zf = f.interpolate(U)
+        X, N = np.moveaxis(f.X, -1, 0), np.moveaxis(f.N, -1, 0)
+        extra = None if self._rim_extra is None else np.moveaxis(self._rim_extra, -1, 0)
+        if want_jacobian:
+            X, N = X[:, None], N[:, None]
+            extra = None if extra is None else extra[:, None]
+        Res, M = linearize(lambda Zc: rim_residual(Zc, X, N, prm.outer_pressure, extra), Zf, want_jacobian)
+        Rloc = np.einsum("eqam,eq,eqim->eai", f.T, f.dx, Res, optimize=True)
+        R += np.bincount(self.dofs[f.nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
+        Uflat = self._flatten(U)
+        R[:self.n_field_dofs] += self.B.T @ lam
+        R[self.n_field_dofs:] = self.B @ Uflat
+        if not want_jacobian:
+            return R, None
+        K = np.einsum("eqam,eq,eqimjn,eqbn->eaibj", f.T, f.dx, M, f.T, optimize=True)
+        self.pattern.add(data, 1, K)
+        self.pattern.add(data, 2, self._B_coo.data)
+        self.pattern.add(data, 3, self._B_coo.data)
+        return R, self.pattern.matrix(data)
+
+    def _flatten(self, U):
+        x = np.empty(self.n_field_dofs)
+        x[self.dofs.ravel()] = U.ravel()
+        return x
+
+    def _unflatten(self, x):
+        return x[self.dofs]
+
+    # ------------------------------------------------------------------ Newton
+    def _field_scales(self, U):
+        p = self.prm
+        floors = np.array([1e-3 * self.radius] * 2 + [1e-3, 1e-3 * max(p.shear_modulus, 0.5 / p.epsilon)] * 2)
+        return np.maximum(np.max(np.abs(U), axis=0), floors)
+
+    def newton(self, U0, lam0, a0, hist, alpha):
+        """Damped Newton from (U0, lam0); returns (U, lam, converged, record).
+
+        Globalisation by the natural monotonicity test (Deuflhard): a trial step
+        ``x + s δ`` is accepted when the simplified correction ``δ̄ = −J⁻¹R(x + sδ)`` (same LU)
+        satisfies ``‖δ̄‖ ≤ (1 − s/4)‖δ‖`` in the field-scaled RMS norm; otherwise ``s`` is halved
+        (down to 1/64, then the step fails).  Converged when the scaled max-norm of δ (or of δ̄
+        after a full step, which is then added) is ≤ ``solver.newton_tolerance``."""
+        sol = self.scene.solver
+        tol, maxit = sol.newton_tolerance, sol.newton_max_iterations
+        nfd = self.n_field_dofs
+        x = np.concatenate([self._flatten(U0), lam0])
+        scales = self._field_scales(U0)
+        sflat = self._flatten(np.broadcast_to(scales, U0.shape))
+
+        def unpack(x):
+            return self._unflatten(x[:nfd]), x[nfd:]
+
+        def rms(d):
+            return float(np.sqrt(np.mean((d[:nfd] / sflat) ** 2)))
+
+        def maxnorm(d):
+            return float(np.max(np.abs(d[:nfd]) / sflat))
+
+        rec = {"residuals": [], "raw": [], "updates": [], "damping": []}
+        R, J = self.assemble(*unpack(x), a0, hist, alpha)
+        diag = np.abs(J.diagonal()[:nfd])
+        diag[diag == 0] = 1.0
+        weight = 1.0 / (diag * sflat)
+
+        def merit(R):
+            return float(np.sqrt(np.mean((R[:nfd] * weight) ** 2)))
+
+        converged = False
+        for it in range(maxit):
+            rec["residuals"].append(merit(R))
+            rec["raw"].append(float(np.linalg.norm(R)))
+            if not np.isfinite(rec["residuals"][-1]):
+                break
+            try:
+                solve = self.linear.factorize(J)
+                dx = solve(-R)
+            except (RuntimeError, np.linalg.LinAlgError) as exc:
+                log.warning("linear solve failed: %s", exc)
+                break
+            upd = maxnorm(dx)
+            rec["updates"].append(upd)
+            if upd <= tol:
+                x = x + dx
+                rec["damping"].append(1.0)
+                converged = True
+                break
+            norm_dx = rms(dx)
+            s = 1.0
+            accepted = False
+            while s >= 1.0 / 64:
+                xt = x + s * dx
+                Rt, _ = self.assemble(*unpack(xt), a0, hist, alpha, want_jacobian=False)
+                if np.all(np.isfinite(Rt)):
+                    dbar = solve(-Rt)
+                    if rms(dbar) <= (1.0 - s / 4.0) * norm_dx:
+                        accepted = True
+                        break
+                s *= 0.5
+            rec["damping"].append(s)
+            if not accepted:
+                break
+            x = xt
+            if s == 1.0 and maxnorm(dbar) <= tol:
+                x = x + dbar
+                converged = True
+                break
+            R, J = self.assemble(*unpack(x), a0, hist, alpha)
+        # residual at the accepted state, so the history shows the last contraction
+        U, lam = unpack(x)
+        Rf, _ = self.assemble(U, lam, a0, hist, alpha, want_jacobian=False)
+        rec["residuals"].append(merit(Rf))
+        rec["raw"].append(float(np.linalg.norm(Rf)))
+        return U, lam.copy(), converged, rec
+
+    # ------------------------------------------------------------------ time stepping
+    def step(self, dt, t=None) -> StepInfo:
+        """Advance from ``self.t`` (``t``, if given, must equal it) to ``self.t + dt``.
+
+        On failure (Newton not converged) the state is left unchanged and
+        ``info.converged`` is False."""
+        if t is not None and abs(t - self.t) > 1e-12 * max(1.0, abs(self.t)):
+            raise ValueError(f"step(t={t}): the solver is at t = {self.t}")
+        t0 = _time.perf_counter()
+        lin0 = self.linear.seconds
+        coeffs = self._bdf(dt)
+        hist = self._history(coeffs)
+        t_new = self.t + dt
+        alpha = self.alpha(t_new)
+        U, lam, ok, rec = self.newton(self.U, self.lam, coeffs[0], hist, alpha)
+        info = StepInfo(t=t_new, dt=dt, converged=ok, iterations=len(rec["updates"]), residuals=rec["residuals"],
+                        raw_residuals=rec["raw"], updates=rec["updates"], damping=rec["damping"],
+                        multipliers=lam, seconds=_time.perf_counter() - t0,
+                        linear_seconds=self.linear.seconds - lin0)
+        if ok:
+            info.error_estimate = self._error_estimate(U, dt)
+            self.U_prev, self.U, self.lam = self.U, U, lam
+            self.dt_prev, self.t = dt, t_new
+            self.steps += 1
+        else:
+            info.message = "Newton did not converge"
+        log.debug("t=%.6g dt=%.3g newton=%d conv=%s res=%s", t_new, dt, info.iterations, ok,
+                  ["%.1e" % r for r in rec["residuals"]])
+        return info
+
+    def _error_estimate(self, U_new, dt):
+        """Weighted-RMS local error estimate (None on the first step)."""
+        if self.U_prev is None or not self.dt_prev:
+            return None
+        tol = self.scene.time.tolerance
+        r = dt / self.dt_prev
+        pred = self.U + r * (self.U - self.U_prev)
+        factor = dt / (dt + self.dt_prev) if self.time_scheme == "bdf1" else 2.0 / 9.0
+        err = factor * (U_new - pred)
+        cols = [U1, U2, XI, ZETA]
+        scales = self._field_scales(self.U)[cols]
+        weight = tol * scales + tol * np.abs(U_new[:, cols])
+        return float(np.sqrt(np.mean((err[:, cols] / weight) ** 2)))
+
+    def advance(self, t_end, *, dt=None, adaptive=None, stop_times=(), callback=None):
+        """Step to ``t_end`` with the scene's step control; returns the list of accepted StepInfo.
+
+        ``stop_times`` are hit exactly (output times; kernel breakpoints are added).
+        ``callback(solver, info)`` runs after every accepted step. Raises RuntimeError when the
+        step would fall below ``time.dt_min``."""
+        tc = self.scene.time
+        adaptive = tc.adaptive if adaptive is None else adaptive
+        dt = tc.dt_initial if dt is None else dt
+        order = 1 if self.time_scheme == "bdf1" else 2
+        marks = sorted({float(s) for s in tuple(stop_times) + tuple(self.ligand.kernel.breakpoints())
+                        if self.t < s < t_end} | {float(t_end)})
+        accepted = []
+        eps = 1e-12 * max(1.0, abs(t_end))
+        while self.t < t_end - eps:
+            nxt = next(m for m in marks if m > self.t + eps)
+            h = min(dt, tc.dt_max, nxt - self.t)
+            if nxt - self.t - h < 1e-3 * h:
+                h = nxt - self.t
+            saved = self.state()
+            info = self.step(h)
+            if not info.converged:
+                dt = h / 2
+                if dt < tc.dt_min:
+                    raise RuntimeError(f"t = {self.t:g}: step fell below dt_min = {tc.dt_min:g} ({info.message})")
+                log.info("t=%g: Newton failed at dt=%g, halving", self.t, h)
+                continue
+            if adaptive and info.error_estimate is not None:
+                e = max(info.error_estimate, 1e-10)
+                factor = min(2.0, max(0.2, 0.9 * e ** (-1.0 / (order + 1))))
+                if e > 1.0 and h > tc.dt_min * (1 + 1e-9):
+                    self.set_state(saved)
+                    dt = max(h * factor, tc.dt_min)
+                    log.debug("t=%g: step %g rejected (error %.3g)", self.t, h, e)
+                    continue
+                dt = h * factor
+            accepted.append(info)
+            if callback is not None:
+                callback(self, info)
+        return accepted
+
+    # ------------------------------------------------------------------ outputs
+    def nodal_fields(self) -> dict:
+        from .pointwise import FIELD_NAMES
+        return {name: self.U[:, i].copy() for i, name in enumerate(FIELD_NAMES)}
+
+    def cell_fields(self) -> dict:
+        """Fields at the triangles (the FiPy cells, same order): P1 values averaged to centroids,
+        and the per-triangle kinematics (F0 is constant on a P1 triangle).
+
+        Keys: xi, zeta, mu_xi, mu_zeta, u1, u2 (centroid averages), J0, phi = 1/J0,
+        trC = |F0|² + φ², eta = η(tr C), Kr = K_r(centroid ξ, ζ), area."""
+        tri = np.asarray(self.mesh.triangles)
+        cent = self.U[tri].mean(axis=1)
+        T0 = self.elem.T[:, 0]  # (n, a, m): gradients constant on P1 triangles
+        grad_u = np.einsum("eak,eai->ike", T0[..., 1:3], self.U[self.elem.nodes][..., 0:2])
+        k = kinematics(grad_u)
+        p = self.prm
+        out = {"xi": cent[:, XI], "zeta": cent[:, ZETA], "mu_xi": cent[:, MU_XI], "mu_zeta": cent[:, MU_ZETA],
+               "u1": cent[:, U1], "u2": cent[:, U2], "J0": k["J"], "phi": k["phi"], "trC": k["trC"],
+               "eta": eta_of_trC(p.law, k["trC"]),
+               "Kr": kinetics.remodelling_jacobian(cent[:, XI], cent[:, ZETA], p.density_ratio, p.xi0, p.zeta0),
+               "area": np.asarray(self.mesh.cell_areas).copy()}
+        return out
+
+    def integrals(self) -> dict:
+        """Exact P1 integrals of ξ and ζ and the area (species amounts)."""
+        e = self.elem
+        vals = np.einsum("eqa,eai->eqi", e.T[..., 0], self.U[e.nodes])
+        tot = np.einsum("eqi,eq->i", vals, e.dx)
+        return {"xi": float(tot[XI]), "zeta": float(tot[ZETA]), "area": float(e.dx.sum())}
+
+
+@dataclasses.dataclass
+class MonolithicRun:
+    """Result of :func:`run_monolithic`: cell fields at the sample times and the step log."""
+    times: np.ndarray
+    fields: list
+    steps: list
+    solver: MonolithicSolver
+
+    def series(self, name, reduce=np.mean):
+        """A reduction (area-weighted mean by default) of a cell field over the sample times."""
+        if reduce is np.mean:
+            return np.array([np.sum(f[name] * f["area"]) / np.sum(f["area"]) for f in self.fields])
+        return np.array([reduce(f[name]) for f in self.fields])
+
+
+def run_monolithic(scene, mesh=None, times=None, **solver_options) -> MonolithicRun:
+    """Run a scene with the monolithic baseline.
+
+    Parameters
+    ----------
+    scene : Scene
+    mesh : MembraneMesh or None (built from ``scene.mesh_spec()``)
+    times : sample times (default: the scene's snapshot times and its end time); the state at
+        t = 0 is always included.
+    solver_options : passed to :class:`MonolithicSolver` (``linear_solver``, ``time_scheme``, ...).
+    """
+    if mesh is None:
+        from ..mesh import build_mesh
+        mesh = build_mesh(scene.mesh_spec())
+    solver = MonolithicSolver(mesh, scene, **solver_options)
+    if times is None:
+        times = sorted(set(scene.output.snapshot_times) | {scene.time.end})
+    times = [float(t) for t in times if t > 0]
+    out_t, fields, steps = [0.0], [solver.cell_fields()], []
+    for t in times:
+        steps += solver.advance(t, stop_times=times)
+        out_t.append(solver.t)
+        fields.append(solver.cell_fields())
+    return MonolithicRun(times=np.array(out_t), fields=fields, steps=steps, solver=solver)
