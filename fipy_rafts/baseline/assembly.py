@@ -64,10 +64,10 @@ class QuadratureData:
 
 
 def _from_basis(basis, normals=None, element=None):
-    vals = np.stack([basis.basis[a][0].value for a in range(3)], axis=-1)          # (n, q, a)
+    vals = np.stack([np.asarray(basis.basis[a][0]) for a in range(3)], axis=-1)          # (n, q, a)
     grads = np.stack([basis.basis[a][0].grad for a in range(3)], axis=-1)          # (2, n, q, a)
     T = np.concatenate([vals[..., None], np.moveaxis(grads, 0, -1)], axis=-1)      # (n, q, a, 3)
-    X = np.moveaxis(basis.global_coordinates().value, 0, -1)
+    X = np.moveaxis(np.asarray(basis.global_coordinates()), 0, -1)
     return QuadratureData(T=np.ascontiguousarray(T), dx=np.asarray(basis.dx), nodes=basis.element_dofs.T.copy(),
                           X=X, N=normals, element=element)
 
@@ -84,7 +84,7 @@ def facet_data(skmesh, intorder=4) -> QuadratureData:
     from skfem import ElementTriP1, FacetBasis
     facets = skmesh.boundary_facets()
     fb = FacetBasis(skmesh, ElementTriP1(), facets=facets, intorder=intorder)
-    normals = np.moveaxis(fb.normals.value, 0, -1)
+    normals = np.moveaxis(np.asarray(fb.normals), 0, -1)
     element = skmesh.f2t[0, facets]
     return _from_basis(fb, normals=normals, element=element)
 

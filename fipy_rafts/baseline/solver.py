@@ -97,6 +97,12 @@ class MonolithicSolver:
     law : ViscosityLaw or None
         Overrides the scene's law (any object with ``value``/``derivative`` of tr C).
 
+    Attributes
+    ----------
+    constraint_target : ndarray (3,)
+        Right-hand side of the scaled rigid-mode rows ``B u = target`` (zero: no mean
+        translation or rotation; a manufactured solution sets its own moments).
+
     Examples
     --------
     >>> solver = MonolithicSolver(build_mesh(scene.mesh_spec()), scene)   # doctest: +SKIP
@@ -128,6 +134,7 @@ class MonolithicSolver:
         self.dofs = dof_map(np.arange(self.n_nodes), self.n_nodes, N_FIELDS, ordering)  # (n_nodes, 6)
         self.radius = float(np.max(np.linalg.norm(mesh.vertices, axis=1)))
         self._build_constraints()
+        self.constraint_target = np.zeros(3)
         self._build_pattern()
         self._body = None if body_force is None else np.asarray(body_force(self.elem.X), float)
         self._rim_extra = None if rim_traction is None else np.asarray(rim_traction(self.rim.X, self.rim.N), float)
@@ -281,7 +288,7 @@ class MonolithicSolver:
         R += np.bincount(self.dofs[f.nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
         Uflat = self._flatten(U)
         R[:self.n_field_dofs] += self.B.T @ lam
-        R[self.n_field_dofs:] = self.B @ Uflat
+        R[self.n_field_dofs:] = self.B @ Uflat - self.constraint_target
         if not want_jacobian:
             return R, None
         K = np.einsum("eqam,eq,eqimjn,eqbn->eaibj", f.T, f.dx, M, f.T, optimize=True)
@@ -289,6 +296,10 @@ class MonolithicSolver:
         self.pattern.add(data, 2, self._B_coo.data)
         self.pattern.add(data, 3, self._B_coo.data)
         return R, self.pattern.matrix(data)
+
+    def constraint_moments(self, U):
+        """The scaled rigid-mode moments ``B u`` of nodal fields U (n_nodes, 6)."""
+        return self.B @ self._flatten(U)
 
     def _flatten(self, U):
         x = np.empty(self.n_field_dofs)

@@ -1,0 +1,253 @@
+"""Checks of the monolithic P1 baseline (fipy_rafts.baseline) against exact solutions.
+
+MODEL.md §9: homogeneous follower-traction state, Kelvin–Voigt creep, well-mixed
+species ODEs, manufactured solution of the mechanics block, plus the exactness of
+the complex-step Jacobian and Newton's quadratic convergence.
+"""
+import numpy as np
+import pytest
+
+from fipy_rafts import kinetics
+from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, homogeneous_J0, homogeneous_curve,
+                                 run_monolithic)
+from fipy_rafts.baseline.manufactured import ManufacturedMechanics
+from fipy_rafts.mesh import MeshSpec, build_mesh
+from fipy_rafts.scene import scene_from_dict
+
+
+@pytest.fixture(scope="module")
+def coarse_mesh():
+    return build_mesh(MeshSpec(cell_size=1.5))
+
+
+@pytest.fixture(scope="module")
+def mms_meshes():
+    return [build_mesh(MeshSpec(cell_size=c)) for c in (1.0, 0.5, 0.25)]
+
+
+def observed_rates(hs, errors):
+    hs, errors = np.asarray(hs), np.asarray(errors)
+    return np.log(errors[:-1] / errors[1:]) / np.log(hs[:-1] / hs[1:])
+
+
+def convergence_orders(r):
+    """p_k = log(r_{k+1}/r_k) / log(r_k/r_{k-1}) for a sequence of errors/residuals."""
+    r = np.asarray(r, dtype=float)
+    return np.log(r[2:] / r[1:-1]) / np.log(r[1:-1] / r[:-2])
+
+
+# ------------------------------------------------------------------ homogeneous state
+@pytest.mark.parametrize("po, xi", [(0.8, 0.1), (0.8, 0.3), (0.3, 0.45)])
+def test_homogeneous_follower_state(coarse_mesh, po, xi):
+    """G(J0 − J0⁻²) + W/J0 = p_o/K_r, φ = 1/J0, uniform, to round-off (species held at ξ)."""
+    sc = scene_from_dict({"scene": {"model": "mechanics"}, "parameters": {"outer_pressure": po},
+                          "viscosity": {"law": "newtonian", "eta0": 0.0}})
+    s = MonolithicSolver(coarse_mesh, sc)
+    s.set_fields(xi=xi)
+    info = s.step(1.0)
+    assert info.converged
+    p = sc.parameters
+    w_xi, w_zeta = p.couplings
+    W = w_xi * (xi - sc.initial.xi)
+    Kr = kinetics.remodelling_jacobian(xi, sc.initial.zeta, p.density_ratio, sc.initial.xi, sc.initial.zeta)
+    J = homogeneous_J0(p.shear_modulus, po, W, Kr)
+    cells = s.cell_fields()
+    assert np.max(np.abs(cells["J0"] - J)) < 1e-12
+    assert np.max(np.abs(cells["phi"] - 1 / J)) < 1e-12
+    assert np.max(np.abs(cells["trC"] - (2 * J + J ** -2))) < 1e-11
+    assert np.max(np.abs(s.lam)) < 1e-10          # balanced load: no constraint reaction
+    if xi == 0.1 and po == 0.8:
+        assert abs(1 / J - 0.8416) < 5e-4          # MODEL.md §9: E = 5 MPa, p_o = 0.8 MPa -> phi ~ 0.84
+
+
+# ------------------------------------------------------------------ creep
+@pytest.mark.parametrize("viscosity, scheme, rate", [
+    ({"law": "newtonian", "eta0": 2.0}, "bdf1", 1.0),
+    ({"law": "newtonian", "eta0": 2.0}, "bdf2", 2.0),
+    ({"law": "strain-sensitive", "eta0": 2.0, "tau": 5.0}, "bdf2", 2.0),
+])
+def test_homogeneous_creep(coarse_mesh, viscosity, scheme, rate):
+    """3η(tr C) J̇0/J0 = p_o/K_r − G(J0 − J0⁻²) − W/J0 from J0 = 1 (sudden load): the FE J0(t)
+    converges to the Radau solution at the scheme's order in Δt."""
+    sc = scene_from_dict({"ligand": {"kernel": "none", "pattern": "uniform"}, "time": {"adaptive": False},
+                          "viscosity": viscosity, "parameters": {"decay_xi": 0.0, "decay_zeta": 0.0}})
+    samples = [0.4, 1.0, 2.0]
+    ref = homogeneous_curve(sc, samples)["J0"]
+    assert ref[-1] > 1.12                          # a real creep, far from J0 = 1
+    errors = []
+    dts = [0.2, 0.1, 0.05]
+    for dt in dts:
+        s = MonolithicSolver(coarse_mesh, sc, time_scheme=scheme)
+        got = []
+        while s.t < samples[-1] - 1e-9:
+            assert s.step(dt).converged
+            if np.min(np.abs(s.t - np.array(samples))) < 1e-9:
+                J0 = s.cell_fields()["J0"]
+                assert np.ptp(J0) < 1e-12          # stays homogeneous
+                got.append(J0.mean())
+        errors.append(np.max(np.abs(np.array(got) - ref)))
+    orders = observed_rates(dts, errors)
+    assert np.all(orders > rate - 0.2), (errors, orders)
+    assert errors[-1] < (2e-3 if rate == 1.0 else 2e-4)
+
+
+# ------------------------------------------------------------------ well-mixed limit
+@pytest.mark.parametrize("scheme, rate", [("bdf2", 2.0)])
+def test_well_mixed_species(coarse_mesh, scheme, rate):
+    """Uniform source and state: the mean ξ, ζ follow ξ̇ = ξ(α − δ_ξ − β_ξζ ζ), ζ̇ = ζ(−δ_ζ + β_ζξ ξ)
+    and J0 the homogeneous balance with W(t), K_r(t); error ∝ Δt^2 against Radau (rtol 1e-11)."""
+    sc = scene_from_dict({"ligand": {"pattern": "uniform", "kernel_scale": 100.0, "amount_ratio": 0.3},
+                          "time": {"adaptive": False}})
+    samples = [100.0, 200.0]
+    ref = homogeneous_curve(sc, samples)
+    assert ref["xi"][-1] > 0.18 and ref["zeta"][-1] > 0.013   # the kinetics actually move
+    dts = [10.0, 5.0, 2.5]
+    errors = []
+    for dt in dts:
+        s = MonolithicSolver(coarse_mesh, sc, time_scheme=scheme)
+        got = []
+        while s.t < samples[-1] - 1e-9:
+            assert s.step(dt).converged
+            if np.min(np.abs(s.t - np.array(samples))) < 1e-9:
+                c = s.cell_fields()
+                assert np.ptp(c["xi"]) < 1e-10 and np.ptp(c["J0"]) < 1e-10
+                got.append([c["xi"].mean(), c["zeta"].mean(), c["J0"].mean()])
+        got = np.array(got)
+        errors.append(np.max(np.abs(got - np.stack([ref["xi"], ref["zeta"], ref["J0"]], axis=1)), axis=0))
+    errors = np.array(errors)
+    for k in range(3):
+        orders = observed_rates(dts, errors[:, k])
+        assert np.all(orders > rate - 0.2), (k, errors, orders)
+    assert np.max(errors[-1]) < 2e-4
+
+
+# ------------------------------------------------------------------ manufactured mechanics
+def _mms_errors(meshes, **kw):
+    sc = scene_from_dict({"parameters": {"outer_pressure": kw.pop("outer_pressure")}})
+    mms = ManufacturedMechanics(**kw)
+    hs, l2, h1, infos = [], [], [], []
+    for m in meshes:
+        s = mms.solver(m, sc)
+        info = s.step(1.0)
+        assert info.converged
+        e = mms.errors(s)
+        hs.append(np.sqrt(m.area / m.n_cells))
+        l2.append(e["l2"])
+        h1.append(e["h1"])
+        infos.append(info)
+    return hs, l2, h1, infos
+
+
+def test_manufactured_mechanics_dead_rim_load(mms_meshes):
+    """Finite strain (|∇u| ~ 0.13), K_r and W from a wavy ξ, rigid modes removed, manufactured
+    body force and rim traction (p_o = 0): P1 orders 2 (L2) and 1 (H1)."""
+    rate_l2, rate_h1 = 2.0, 1.0
+    hs, l2, h1, _ = _mms_errors(mms_meshes, outer_pressure=0.0)
+    assert np.all(observed_rates(hs, l2) > rate_l2 - 0.2), (l2, observed_rates(hs, l2))
+    assert np.all(observed_rates(hs, h1) > rate_h1 - 0.1), (h1, observed_rates(hs, h1))
+    assert l2[-1] / l2[0] < 0.1
+
+
+def test_manufactured_mechanics_follower_rim_load(mms_meshes):
+    """Same with the follower traction p_o (1 + u_R/R)/J0 (p_o = 0.5 MPa): det F0 on the rim comes
+    from the adjacent triangle's P1 gradient, which is only first-order accurate at the boundary;
+    the L2 order is ≥ 1.8 on the coarse pair and drops towards 1 (nodal errors are O(h))."""
+    hs, l2, h1, _ = _mms_errors(mms_meshes, outer_pressure=0.5)
+    orders = observed_rates(hs, l2)
+    assert orders[0] > 1.8 and orders[-1] > 1.4, (l2, orders)
+    assert np.all(observed_rates(hs, h1) > 0.9)
+
+
+# ------------------------------------------------------------------ Jacobian and Newton
+def test_complex_step_jacobian_matches_finite_differences(coarse_mesh):
+    """The assembled Jacobian (incl. degenerate mobility, strain-sensitive η, follower rim and
+    the bordered rigid-mode rows) against central differences of the residual."""
+    sc = scene_from_dict({"parameters": {"mobility_law": "degenerate"}, "viscosity": {"eta0": 0.5}})
+    s = MonolithicSolver(coarse_mesh, sc)
+    rng = np.random.default_rng(3)
+    U = s.U.copy()
+    U[:, :2] = 0.05 * rng.standard_normal((s.n_nodes, 2))
+    U[:, 2:] *= 1 + 0.1 * rng.standard_normal((s.n_nodes, 4))
+    lam = rng.standard_normal(3)
+    a0, a1, a2 = s._bdf(2.0)
+    hist = s._history((a0, a1, a2))
+    alpha = s.alpha(300.0)
+    R, J = s.assemble(U, lam, a0, hist, alpha)
+    x0 = np.concatenate([s._flatten(U), lam])
+    v = rng.standard_normal(s.size)
+    eps = 1e-6
+    res = []
+    for sign in (1, -1):
+        x = x0 + sign * eps * v
+        res.append(s.assemble(s._unflatten(x[:s.n_field_dofs]), x[s.n_field_dofs:], a0, hist, alpha,
+                              want_jacobian=False)[0])
+    fd = (res[0] - res[1]) / (2 * eps)
+    assert np.max(np.abs(fd - J @ v)) < 1e-8 * np.max(np.abs(J @ v))
+
+
+def test_newton_converges_quadratically(mms_meshes):
+    """Residual history of a large-load step (u = 0 -> |∇u| ~ 0.13 with follower load): the
+    convergence order log(r_{k+1}/r_k)/log(r_k/r_{k-1}) of the last iterations above round-off is
+    ≈ 2, and r_{k+1} ≤ C r_k² with one C."""
+    _, _, _, infos = _mms_errors(mms_meshes[1:2], outer_pressure=0.5)
+    r = np.array(infos[0].residuals)
+    r = r[r > 1e-12]                       # above the round-off floor
+    assert len(r) >= 4, r
+    p = convergence_orders(r)
+    assert np.all(p[-2:] > 1.7), (r, p)
+    q = r[1:] / r[:-1] ** 2
+    assert np.max(q[-2:]) < 1.0, (r, q)
+
+
+def test_coupled_step_newton_quadratic(coarse_mesh):
+    """A full coupled step (spots source, noisy ξ, follower load, strain-sensitive η)."""
+    sc = scene_from_dict({"initial": {"noise": 0.02}})
+    s = MonolithicSolver(coarse_mesh, sc)
+    info = s.step(1e-3)
+    assert info.converged
+    r = np.array(info.residuals)
+    r = r[r > 1e-12]
+    p = convergence_orders(r)
+    assert p[-1] > 1.7, (r, p)
+
+
+# ------------------------------------------------------------------ API and conservation
+def test_conservation_without_reactions(coarse_mesh):
+    """No source, no reactions: ∫ξ, ∫ζ conserved to round-off through coupled nonuniform steps."""
+    sc = scene_from_dict({"initial": {"noise": 0.01}, "ligand": {"kernel": "none"},
+                          "parameters": {"decay_xi": 0.0, "decay_zeta": 0.0, "inhibition_xi": 0.0,
+                                         "activation_zeta": 0.0}})
+    s = MonolithicSolver(coarse_mesh, sc, time_scheme="bdf2")
+    before = s.integrals()
+    for _ in range(3):
+        assert s.step(2e-3).converged
+    after = s.integrals()
+    assert abs(after["xi"] - before["xi"]) < 1e-12 * before["xi"] * 1e3
+    assert abs(after["zeta"] - before["zeta"]) < 1e-12 * before["zeta"] * 1e3
+    assert np.ptp(s.cell_fields()["phi"]) > 1e-4       # the state is genuinely nonuniform
+
+
+def test_run_monolithic_and_cell_fields(coarse_mesh):
+    """run_monolithic with adaptive steps returns cell fields in FiPy cell order; state round trip;
+    linear-solver variants agree."""
+    sc = scene_from_dict({"ligand": {"pattern": "uniform"}, "time": {"dt_initial": 5.0, "tolerance": 1e-2}})
+    run = run_monolithic(sc, mesh=coarse_mesh, times=[20.0, 40.0])
+    assert np.allclose(run.times, [0.0, 20.0, 40.0])
+    c = run.fields[-1]
+    assert set(c) >= {"xi", "zeta", "phi", "J0", "trC", "eta", "Kr", "area"}
+    assert all(len(v) == coarse_mesh.n_cells for v in c.values())
+    assert np.allclose(c["phi"] * c["J0"], 1.0)
+    assert np.allclose(c["area"], coarse_mesh.cell_areas)
+    ref = homogeneous_curve(sc, [40.0])
+    assert abs(run.series("xi")[-1] - ref["xi"][0]) < 5e-3
+    s = run.solver
+    st = s.state()
+    a = s.step(1.0)
+    s.set_state(st)
+    other = MonolithicSolver(coarse_mesh, sc, linear_solver=LinearSolverOptions(
+        permc_spec="COLAMD", diag_pivot_thresh=1.0, symmetric_mode=False, equilibrate=False))
+    other.set_state(st)
+    b = other.step(1.0)
+    assert a.converged and b.converged
+    assert s.step(1.0).converged                       # again from the restored state
+    assert np.allclose(s.U, other.U, atol=1e-10)
