@@ -29,7 +29,8 @@ import dataclasses
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["QuadratureData", "element_data", "facet_data", "linearize", "SparsePattern", "dof_map"]
+__all__ = ["QuadratureData", "element_data", "facet_data", "linearize", "element_residuals", "element_matrices",
+           "SparsePattern", "dof_map"]
 
 COMPLEX_STEP = 1e-30
 
@@ -89,33 +90,56 @@ def facet_data(skmesh, intorder=4) -> QuadratureData:
     return _from_basis(fb, normals=normals, element=element)
 
 
-def linearize(func, Z, want_jacobian=True, h=COMPLEX_STEP):
+def linearize(func, Z, want_jacobian=True, inputs=None, h=COMPLEX_STEP):
     """Residual coefficients and their exact derivatives by complex step.
 
     Parameters
     ----------
     func : callable Zf -> Res on field-first arrays (nf, 3, ...); complex-analytic in Zf
     Z : real array (n, q, nf, 3)
+    inputs : list of (j, l) or None
+        The components of Z the residual depends on (others get zero derivatives).
 
     Returns
     -------
     Res : (n, q, nf, 3)
-    M : (n, q, nf, 3, nf, 3) or None, ``M[e, q, i, m, j, l] = ∂Res[i, m]/∂Z[j, l]``
+    M : (n, q, 3, 3, nf, nf) or None, ``M[e, q, m, l, i, j] = ∂Res[i, m]/∂Z[j, l]``
+        (the layout :func:`element_matrices` contracts with one batched matmul).
     """
     Zf = np.ascontiguousarray(np.moveaxis(Z, (2, 3), (0, 1)))  # (nf, 3, n, q)
     if not want_jacobian:
         return np.moveaxis(np.asarray(func(Zf)).real, (0, 1), (2, 3)), None
     nf = Z.shape[-2]
-    k = nf * 3
+    if inputs is None:
+        inputs = [(j, m) for j in range(nf) for m in range(3)]
+    k = len(inputs)
     Zb = np.empty(Zf.shape[:2] + (k,) + Zf.shape[2:], dtype=complex)  # (nf, 3, k, n, q)
     Zb[...] = Zf[:, :, None]
-    for j in range(nf):
-        for m in range(3):
-            Zb[j, m, j * 3 + m] += 1j * h
+    for kk, (j, m) in enumerate(inputs):
+        Zb[j, m, kk] += 1j * h
     out = func(Zb)  # (nf, 3, k, n, q)
     Res = np.moveaxis(out[:, :, 0].real, (0, 1), (2, 3))
-    M = np.moveaxis(out.imag, (0, 1, 2), (2, 3, 4)) / h  # (n, q, nf, 3, k)
-    return Res, M.reshape(M.shape[:-1] + (nf, 3))
+    n, q = Zf.shape[2:]
+    M = np.zeros((n, q, 3, 3, nf, nf))
+    dim = np.moveaxis(out.imag, (3, 4, 1, 0), (0, 1, 2, 3)) / h   # (n, q, m, i, k)
+    for kk, (j, l) in enumerate(inputs):
+        M[:, :, :, l, :, j] = dim[..., kk]
+    return Res, M
+
+
+def element_residuals(T, dx, Res):
+    """R[e, a, i] = Σ_q dx T[e, q, a, m] Res[e, q, i, m]."""
+    return np.einsum("eqam,eq,eqim->eai", T, dx, Res, optimize=True)
+
+
+def element_matrices(T, dx, M):
+    """K[e, a, i, b, j] = Σ_q dx T[e,q,a,m] M[e,q,m,l,i,j] T[e,q,b,l], as one batched matmul."""
+    n, q, na = T.shape[:3]
+    nf = M.shape[-1]
+    Tw = T * dx[:, :, None, None]
+    C = np.einsum("eqam,eqbl->eabqml", Tw, T).reshape(n, na * na, q * 9)
+    K = np.matmul(C, M.reshape(n, q * 9, nf * nf)).reshape(n, na, na, nf, nf)
+    return K.transpose(0, 1, 3, 2, 4)
 
 
 def dof_map(nodes, n_nodes, n_fields, ordering="interleaved"):

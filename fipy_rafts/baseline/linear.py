@@ -1,17 +1,31 @@
 """Sparse direct solves of the bordered Newton Jacobian.
 
 scipy's SuperLU (:func:`scipy.sparse.linalg.splu`) is the default and the
-only required solver.  Its speed on these coupled, unsymmetric Jacobians
-depends strongly on the column ordering and the pivot threshold; the
-defaults below are the fastest combination measured by
-``runs/bench_baseline.py`` (see the table in its docstring).  Optional
-solvers are used only when asked for (or with ``method="auto"``) and when
-importable: ``pypardiso`` (MKL PARDISO) and ``umfpack`` (scikit-umfpack).
+only required solver.  On these coupled Jacobians its speed is dominated by
+*pivoting*: the mixed Cahn–Hilliard block pairs a mass-matrix diagonal (μ rows,
+~h²) with large off-diagonal mobility entries (~L), so threshold partial pivoting
+(``diag_pivot_thresh`` 0.1 or 1) keeps swapping rows and destroys the fill-reducing
+order (measured on a 2.9k-triangle disk, 9.2k unknowns: fill 95× and 40 s at
+threshold 0.1 against fill 6× and 0.2–0.4 s with diagonal pivots; SuperLU's own
+``MMD_AT_PLUS_A`` on the whole matrix took 11–79 s, ``COLAMD`` 0.5–7 s).
 
-Row/column equilibration (``equilibrate=True``) divides each row and then
-each column by its largest magnitude before factorising: the mechanics rows
-scale like G ~ 1 MPa, the species mass rows like h²/dt, so unscaled
-threshold pivoting compares unlike quantities.
+Default (``ordering="node-mmd"``), measured fastest by ``runs/bench_baseline.py``:
+
+1. a fill-reducing order of the *nodes* (minimum degree on the P1 node graph, via
+   SuperLU's ``MMD_AT_PLUS_A`` on that small symmetric graph), expanded to the six
+   dofs of each node, the three multipliers last;
+2. rows paired per node as (u1, u2, μ_ξ-eq, ξ-eq, μ_ζ-eq, ζ-eq) against the columns
+   (u1, u2, ξ, μ_ξ, ζ, μ_ζ), so the large entries (γ∇, L K_r∇) sit on the diagonal;
+3. SuperLU with ``permc_spec="NATURAL"`` and ``diag_pivot_thresh=1e-3`` (diagonal pivots
+   unless one is tiny: the multiplier rows have a zero diagonal until fill arrives).
+
+Relative residuals ‖Jx + R‖/‖R‖ stay at 1e-14–1e-15.  ``ordering="superlu"`` uses
+SuperLU's own ``permc_spec`` on the unpermuted matrix instead.  Optional solvers are used
+only when asked for (or with ``method="auto"``) and when importable: ``pypardiso`` (MKL
+PARDISO) and ``umfpack`` (scikit-umfpack); neither is installed here.
+
+Row/column equilibration (``equilibrate=True``) divides each row and then each column by its
+largest magnitude before factorising (off by default: it did not change the pivoting).
 """
 from __future__ import annotations
 
@@ -25,7 +39,7 @@ import scipy.sparse.linalg as spla
 
 log = logging.getLogger(__name__)
 
-__all__ = ["LinearSolverOptions", "LinearSolver", "available_methods"]
+__all__ = ["LinearSolverOptions", "LinearSolver", "available_methods", "node_block_permutation"]
 
 PERMC_SPECS = ("COLAMD", "MMD_AT_PLUS_A", "MMD_ATA", "NATURAL")
 
@@ -46,6 +60,34 @@ def available_methods():
     return out
 
 
+def node_block_permutation(triangles, dofs, n_extra, row_pairing=None, pair_rows=True):
+    """Row and column permutations of the bordered system for a block node ordering.
+
+    Parameters
+    ----------
+    triangles : (n_triangles, 3) node indices
+    dofs : (n_nodes, n_fields) global dof of each (node, field)
+    n_extra : number of trailing unknowns (multipliers), kept last
+    row_pairing : field order of the rows within a node block (default: identity)
+
+    Returns ``(row_perm, col_perm)`` such that ``A[row_perm][:, col_perm]`` is factorised.
+    """
+    triangles = np.asarray(triangles)
+    n_nodes, n_fields = dofs.shape
+    rows = np.repeat(triangles, 3, axis=1).ravel()
+    cols = np.tile(triangles, (1, 3)).ravel()
+    graph = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_nodes, n_nodes))
+    graph = (graph + 10.0 * sp.eye(n_nodes)).tocsc()   # diagonally dominant: no pivoting
+    perm_c = spla.splu(graph, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True}).perm_c
+    node_order = np.argsort(perm_c)
+    extra = np.arange(dofs.size, dofs.size + n_extra)
+    col_perm = np.concatenate([dofs[node_order].ravel(), extra])
+    order = list(range(n_fields)) if (row_pairing is None or not pair_rows) else list(row_pairing)
+    row_perm = np.concatenate([dofs[node_order][:, order].ravel(), extra])
+    return row_perm, col_perm
+
+
 @dataclasses.dataclass(frozen=True)
 class LinearSolverOptions:
     """Options of the Newton linear solve.
@@ -54,18 +96,25 @@ class LinearSolverOptions:
     ----------
     method : {"splu", "pypardiso", "umfpack", "auto"}
         ``auto`` takes pypardiso, then umfpack, when installed, else splu.
-    permc_spec : SuperLU column ordering (one of :data:`PERMC_SPECS`).
+    ordering : {"node-mmd", "superlu"}
+        Block node ordering computed once from the mesh (default), or SuperLU's ``permc_spec``.
+    permc_spec : SuperLU column ordering (one of :data:`PERMC_SPECS`) for ``ordering="superlu"``.
     diag_pivot_thresh : SuperLU threshold for preferring the diagonal pivot.
     symmetric_mode : SuperLU ``SymmetricMode`` (pairs with ``MMD_AT_PLUS_A`` and a low threshold).
     equilibrate : scale rows then columns to unit max-norm before factorising.
+    pair_rows : with ``node-mmd``, put each species' μ-equation on the species column (see above).
     """
     method: str = "splu"
-    permc_spec: str = "MMD_AT_PLUS_A"
-    diag_pivot_thresh: float = 0.1
+    ordering: str = "node-mmd"
+    permc_spec: str = "COLAMD"
+    diag_pivot_thresh: float = 1e-3
     symmetric_mode: bool = True
-    equilibrate: bool = True
+    equilibrate: bool = False
+    pair_rows: bool = True
 
     def __post_init__(self):
+        if self.ordering not in ("node-mmd", "superlu"):
+            raise ValueError(f"ordering {self.ordering!r}: expected 'node-mmd' or 'superlu'")
         if self.method not in ("splu", "pypardiso", "umfpack", "auto"):
             raise ValueError(f"linear solver method {self.method!r}: expected splu, pypardiso, umfpack or auto")
         if self.permc_spec not in PERMC_SPECS:
@@ -84,8 +133,11 @@ class LinearSolver:
         and of factorisations
     """
 
-    def __init__(self, options: LinearSolverOptions | None = None):
+    def __init__(self, options: LinearSolverOptions | None = None, structure: dict | None = None):
         self.options = options or LinearSolverOptions()
+        self.row_perm = self.col_perm = None
+        if structure is not None and self.options.ordering == "node-mmd":
+            self.row_perm, self.col_perm = node_block_permutation(**structure, pair_rows=self.options.pair_rows)
         method = self.options.method
         if method == "auto":
             avail = available_methods()
@@ -101,6 +153,10 @@ class LinearSolver:
         """Factorise ``A`` once; returns ``solve(b)`` (reused by the Newton monotonicity test)."""
         t0 = time.perf_counter()
         A = sp.csc_matrix(A)
+        rp, cp = self.row_perm, self.col_perm
+        natural = rp is not None
+        if natural:
+            A = A[rp][:, cp].tocsc()
         r = c = None
         if self.options.equilibrate:
             r = np.asarray(abs(A).max(axis=1).toarray()).ravel()
@@ -111,8 +167,9 @@ class LinearSolver:
             A = (A @ sp.diags(1.0 / c)).tocsc()
         if self.method == "splu":
             o = self.options
-            lu = spla.splu(A, permc_spec=o.permc_spec, diag_pivot_thresh=o.diag_pivot_thresh,
-                           options={"SymmetricMode": o.symmetric_mode})
+            lu = spla.splu(A, permc_spec="NATURAL" if natural else o.permc_spec,
+                           diag_pivot_thresh=o.diag_pivot_thresh, options={"SymmetricMode": o.symmetric_mode})
+            self.last_fill = (lu.L.nnz + lu.U.nnz) / max(A.nnz, 1)
             inner = lu.solve
         elif self.method == "pypardiso":
             import pypardiso
@@ -130,9 +187,15 @@ class LinearSolver:
         def solve(b):
             t1 = time.perf_counter()
             b = np.asarray(b, dtype=float)
+            if natural:
+                b = b[rp]
             x = inner(b / r if r is not None else b)
             if c is not None:
                 x = x / c
+            if natural:
+                y = np.empty_like(x)
+                y[cp] = x
+                x = y
             self.seconds += time.perf_counter() - t1
             self.calls += 1
             if not np.all(np.isfinite(x)):

@@ -57,7 +57,8 @@ import numpy as np
 from .. import kinetics
 
 __all__ = ["U1", "U2", "XI", "MU_XI", "ZETA", "MU_ZETA", "N_FIELDS", "FIELD_NAMES", "PointParameters",
-           "eta_of_trC", "kinematics", "nominal_stress", "bulk_residual", "rim_residual"]
+           "eta_of_trC", "kinematics", "nominal_stress", "bulk_residual", "rim_residual", "BULK_INPUTS",
+           "RIM_INPUTS"]
 
 U1, U2, XI, MU_XI, ZETA, MU_ZETA = range(6)
 N_FIELDS = 6
@@ -165,7 +166,13 @@ def nominal_stress(grad_u, grad_u_rate, W, eta, G):
     return P, k
 
 
-def bulk_residual(Z, rate, alpha, prm: PointParameters, body_force=None):
+#: the components of Z the bulk residual depends on (u enters through its gradient only)
+BULK_INPUTS = [(j, m) for j in range(N_FIELDS) for m in range(3) if not (j in (0, 1) and m == 0)]
+#: the rim residual depends on u and its gradient only
+RIM_INPUTS = [(j, m) for j in (0, 1) for m in range(3)]
+
+
+def bulk_residual(Z, a0, hist, alpha, prm: PointParameters, body_force=None):
     """Bulk coefficients ``Res[i, m]`` (see the module docstring).
 
     Parameters
@@ -178,14 +185,16 @@ def bulk_residual(Z, rate, alpha, prm: PointParameters, body_force=None):
     body_force : array (2, ...) or None
         Manufactured body force b (verification).
     """
-    dtype = np.result_type(Z, rate, float)
+    dtype = np.result_type(Z, float)
     Res = np.zeros(Z.shape, dtype=dtype)
     xi, zeta = Z[XI, 0], Z[ZETA, 0]
     mu_xi, mu_zeta = Z[MU_XI, 0], Z[MU_ZETA, 0]
     Kr = kinetics.remodelling_jacobian(xi, zeta, prm.density_ratio, prm.xi0, prm.zeta0)
     W = prm.w_xi * (xi - prm.xi0) + prm.w_zeta * (zeta - prm.zeta0)
     grad_u = Z[0:2, 1:3]
-    grad_u_rate = rate[0:2, 1:3]
+    grad_u_rate = a0 * grad_u + hist[0:2, 1:3]
+    xi_rate = a0 * xi + hist[XI, 0]
+    zeta_rate = a0 * zeta + hist[ZETA, 0]
     eta = (lambda trC: eta_of_trC(prm.law, trC))
     P, k = nominal_stress(grad_u, grad_u_rate, W, eta, prm.shear_modulus)
     for a in range(2):
@@ -196,22 +205,22 @@ def bulk_residual(Z, rate, alpha, prm: PointParameters, body_force=None):
         Res[1, 0] = -body_force[1]
     phi = k["phi"]
     if prm.frozen_species:
-        Res[XI, 0] = rate[XI, 0]
-        Res[ZETA, 0] = rate[ZETA, 0]
+        Res[XI, 0] = xi_rate
+        Res[ZETA, 0] = zeta_rate
     else:
         dKr = kinetics.remodelling_jacobian_derivative(xi, zeta, prm.density_ratio, prm.xi0, prm.zeta0)
         grad_Kr = dKr * (Z[XI, 1:3] + Z[ZETA, 1:3])
         mob_xi = prm.mobility_xi * (xi * (1 - xi) if prm.degenerate_mobility else 1.0)
-        Res[XI, 0] = rate[XI, 0] - kinetics.reaction_xi(xi, zeta, alpha, prm.decay_xi,
+        Res[XI, 0] = xi_rate - kinetics.reaction_xi(xi, zeta, alpha, prm.decay_xi,
                                                                    prm.inhibition_xi)
         Res[XI, 1:3] = mob_xi * (Kr * Z[MU_XI, 1:3] + mu_xi * grad_Kr)
         if prm.include_zeta:
             mob_zeta = prm.mobility_zeta * (zeta * (1 - zeta) if prm.degenerate_mobility else 1.0)
-            Res[ZETA, 0] = rate[ZETA, 0] - kinetics.reaction_zeta(xi, zeta, prm.decay_zeta,
+            Res[ZETA, 0] = zeta_rate - kinetics.reaction_zeta(xi, zeta, prm.decay_zeta,
                                                                              prm.activation_zeta)
             Res[ZETA, 1:3] = mob_zeta * (Kr * Z[MU_ZETA, 1:3] + mu_zeta * grad_Kr)
         else:
-            Res[ZETA, 0] = rate[ZETA, 0]
+            Res[ZETA, 0] = zeta_rate
     Res[MU_XI, 0] = mu_xi + prm.w_xi * (phi - 1.0) - kinetics.double_well_derivative(xi, prm.epsilon)
     Res[MU_XI, 1:3] = -prm.gamma * Z[XI, 1:3]
     Res[MU_ZETA, 0] = mu_zeta + prm.w_zeta * (phi - 1.0) - kinetics.double_well_derivative(zeta,

@@ -42,10 +42,11 @@ import scipy.sparse as sp
 
 from .. import kinetics
 from ..ligand import make_ligand
-from .assembly import SparsePattern, dof_map, element_data, facet_data, linearize
+from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
+                       linearize)
 from .linear import LinearSolver, LinearSolverOptions
-from .pointwise import (MU_XI, MU_ZETA, N_FIELDS, U1, U2, XI, ZETA, PointParameters, bulk_residual,
-                        eta_of_trC, kinematics, rim_residual)
+from .pointwise import (BULK_INPUTS, MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U2, XI, ZETA, PointParameters,
+                        bulk_residual, eta_of_trC, kinematics, rim_residual)
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +112,7 @@ class MonolithicSolver:
     """
 
     def __init__(self, mesh, scene, *, linear_solver=None, time_scheme="bdf1", quadrature_order=4,
-                 ordering="interleaved", chunk_size=2048, body_force=None, rim_traction=None, law=None):
+                 ordering="interleaved", chunk_size=256, body_force=None, rim_traction=None, law=None):
         from skfem import MeshTri
 
         if time_scheme not in ("bdf1", "bdf2"):
@@ -123,7 +124,6 @@ class MonolithicSolver:
         self.chunk_size = int(chunk_size)
         if isinstance(linear_solver, str):
             linear_solver = LinearSolverOptions(method=linear_solver)
-        self.linear = LinearSolver(linear_solver)
         self.skmesh = MeshTri(np.asarray(mesh.vertices, float).T.copy(), np.asarray(mesh.triangles).T.copy())
         self.elem = element_data(self.skmesh, quadrature_order)
         self.rim = facet_data(self.skmesh, quadrature_order)
@@ -135,6 +135,10 @@ class MonolithicSolver:
         self.radius = float(np.max(np.linalg.norm(mesh.vertices, axis=1)))
         self._build_constraints()
         self.constraint_target = np.zeros(3)
+        # rows of a node block: each species' μ-equation on the species column (see linear.py)
+        self.linear = LinearSolver(linear_solver, structure={
+            "triangles": self.elem.nodes, "dofs": self.dofs, "n_extra": 3,
+            "row_pairing": (U1, U2, MU_XI, XI, MU_ZETA, ZETA)})
         self._build_pattern()
         self._body = None if body_force is None else np.asarray(body_force(self.elem.X), float)
         self._rim_extra = None if rim_traction is None else np.asarray(rim_traction(self.rim.X, self.rim.N), float)
@@ -270,11 +274,12 @@ class MonolithicSolver:
             if want_jacobian:  # perturbation axis before (n, q)
                 h, al = h[:, :, None], al[None]
                 body = None if body is None else body[:, None]
-            Res, M = linearize(lambda Zc: bulk_residual(Zc, a0 * Zc + h, al, prm, body), Z, want_jacobian)
-            Rloc = np.einsum("eqam,eq,eqim->eai", T, w, Res, optimize=True)
+            Res, M = linearize(lambda Zc: bulk_residual(Zc, a0, h, al, prm, body), Z, want_jacobian,
+                               BULK_INPUTS)
+            Rloc = element_residuals(T, w, Res)
             R += np.bincount(self.dofs[nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
             if want_jacobian:
-                K = np.einsum("eqam,eq,eqimjn,eqbn->eaibj", T, w, M, T, optimize=True)
+                K = element_matrices(T, w, M)
                 self.pattern.add(data, 0, K, offset=start * K[0].size)
         f = self.rim
         Zf = f.interpolate(U)
@@ -283,15 +288,16 @@ class MonolithicSolver:
         if want_jacobian:
             X, N = X[:, None], N[:, None]
             extra = None if extra is None else extra[:, None]
-        Res, M = linearize(lambda Zc: rim_residual(Zc, X, N, prm.outer_pressure, extra), Zf, want_jacobian)
-        Rloc = np.einsum("eqam,eq,eqim->eai", f.T, f.dx, Res, optimize=True)
+        Res, M = linearize(lambda Zc: rim_residual(Zc, X, N, prm.outer_pressure, extra), Zf, want_jacobian,
+                           RIM_INPUTS)
+        Rloc = element_residuals(f.T, f.dx, Res)
         R += np.bincount(self.dofs[f.nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
         Uflat = self._flatten(U)
         R[:self.n_field_dofs] += self.B.T @ lam
         R[self.n_field_dofs:] = self.B @ Uflat - self.constraint_target
         if not want_jacobian:
             return R, None
-        K = np.einsum("eqam,eq,eqimjn,eqbn->eaibj", f.T, f.dx, M, f.T, optimize=True)
+        K = element_matrices(f.T, f.dx, M)
         self.pattern.add(data, 1, K)
         self.pattern.add(data, 2, self._B_coo.data)
         self.pattern.add(data, 3, self._B_coo.data)
