@@ -10,14 +10,15 @@ factorise + solve (best of ``--repeat``), the relative residual ‖Jx + R‖/‖
 Usage (from the repository root)::
 
     OMP_NUM_THREADS=1 python runs/bench_baseline.py --cell-size 0.25
-    OMP_NUM_THREADS=1 python runs/bench_baseline.py --cell-size 0.1 --only-best
+    OMP_NUM_THREADS=1 python runs/bench_baseline.py --cell-size 0.35 0.25 0.177 0.125 0.095 --only-default
 
 Settings that take longer than ``--skip-after`` seconds on the first try are not repeated.
+Columns ``jac`` and ``res`` are the assembly times of the Jacobian (with the residual) and of the
+residual alone.
 """
 from __future__ import annotations
 
 import argparse
-import itertools
 import time
 
 import numpy as np
@@ -44,74 +45,57 @@ def jacobian(cell_size, ordering):
     return mesh, s, R, J, t_jac, t_res
 
 
-def fill(J, o):
-    """(nnz(L) + nnz(U)) / nnz(J) of SuperLU with options o (on the equilibrated matrix)."""
-    lin = LinearSolver(o)
-    A = J.tocsc()
-    if o.equilibrate:
-        import scipy.sparse as sp
-        r = np.asarray(abs(A).max(axis=1).toarray()).ravel()
-        A = sp.diags(1 / r) @ A
-        c = np.asarray(abs(A).max(axis=0).toarray()).ravel()
-        A = (A @ sp.diags(1 / c)).tocsc()
-    lu = spla.splu(A, permc_spec=o.permc_spec, diag_pivot_thresh=o.diag_pivot_thresh,
-                   options={"SymmetricMode": o.symmetric_mode})
-    del lin
-    return (lu.L.nnz + lu.U.nnz) / J.nnz
-
-
-def time_solve(J, R, o, repeat, skip_after):
-    lin = LinearSolver(o)
-    best = np.inf
-    x = None
-    for k in range(repeat):
-        t0 = time.perf_counter()
-        x = lin.solve(J, -R)
-        best = min(best, time.perf_counter() - t0)
-        if best > skip_after:
-            break
-    return best, float(np.linalg.norm(J @ x + R) / np.linalg.norm(R))
+def settings(full):
+    """The compared settings: (dof numbering, LinearSolverOptions)."""
+    out = [("interleaved", LinearSolverOptions())]                                  # the default
+    out += [("interleaved", LinearSolverOptions(diag_pivot_thresh=t)) for t in (0.0, 1e-2)]
+    out += [("interleaved", LinearSolverOptions(pair_rows=False)),
+            ("interleaved", LinearSolverOptions(equilibrate=True))]
+    out += [("interleaved", LinearSolverOptions(ordering="superlu", permc_spec="COLAMD", diag_pivot_thresh=t))
+            for t in (0.0, 1e-3, 0.1, 1.0)]
+    out += [("blocked", LinearSolverOptions(ordering="superlu", permc_spec="COLAMD", diag_pivot_thresh=0.0)),
+            ("blocked", LinearSolverOptions())]
+    if full:
+        out += [("interleaved", LinearSolverOptions(ordering="superlu", permc_spec=p, diag_pivot_thresh=t))
+                for p in ("MMD_ATA", "MMD_AT_PLUS_A") for t in (0.0, 1.0)]
+    return out
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cell-size", type=float, default=0.25)
+    ap.add_argument("--cell-size", type=float, nargs="+", default=[0.25])
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--skip-after", type=float, default=5.0)
-    ap.add_argument("--only-best", action="store_true", help="only the default and a few known-good settings")
+    ap.add_argument("--only-default", action="store_true", help="only the default setting (size scans)")
+    ap.add_argument("--full", action="store_true", help="also SuperLU's MMD orderings (slow: minutes)")
     args = ap.parse_args(argv)
-
-    rows = []
-    for ordering in ("interleaved", "blocked"):
-        mesh, s, R, J, t_jac, t_res = jacobian(args.cell_size, ordering)
-        if ordering == "interleaved":
-            print(f"# mesh: {mesh.n_cells} triangles, {s.n_nodes} nodes, {s.size} unknowns, nnz(J) = {J.nnz}")
-            print(f"# assembly: Jacobian + residual {t_jac:.2f} s, residual only {t_res:.3f} s")
-            print(f"# optional solvers installed: {', '.join(available_methods())}")
-        if args.only_best:
-            grid = [LinearSolverOptions(), LinearSolverOptions(permc_spec="COLAMD", diag_pivot_thresh=1.0,
-                                                               symmetric_mode=False, equilibrate=False)]
-        else:
-            grid = [LinearSolverOptions(permc_spec=p, diag_pivot_thresh=t, symmetric_mode=sym, equilibrate=eq)
-                    for p, t, sym, eq in itertools.product(("COLAMD", "MMD_ATA", "MMD_AT_PLUS_A"),
-                                                           (1.0, 0.1, 0.0), (False, True), (True, False))]
-            if ordering == "blocked":
-                grid = [g for g in grid if g.equilibrate]
-        for o in grid:
-            t, rel = time_solve(J, R, o, args.repeat, args.skip_after)
-            f = fill(J, o) if t < args.skip_after else float("nan")
-            rows.append((ordering, o.method, o.permc_spec, o.diag_pivot_thresh, o.symmetric_mode, o.equilibrate,
-                         t, rel, f))
-            print(f"{ordering:11s} {o.method:9s} {o.permc_spec:13s} thresh={o.diag_pivot_thresh:<4} "
-                  f"sym={o.symmetric_mode!s:5s} equil={o.equilibrate!s:5s} {t:8.3f} s  res={rel:.1e}  "
-                  f"fill={f:.1f}", flush=True)
-        for method in available_methods():
-            if method == "splu":
-                continue
-            t, rel = time_solve(J, R, LinearSolverOptions(method=method), args.repeat, args.skip_after)
-            print(f"{ordering:11s} {method:9s} {'':13s} {'':11s} {'':9s} {'':11s} {t:8.3f} s  res={rel:.1e}")
-    best = min(rows, key=lambda r: r[6])
-    print("# fastest:", best)
+    print(f"# optional solvers installed: {', '.join(available_methods())}")
+    print(f"{'triangles':>9s} {'unknowns':>8s} {'numbering':11s} {'setting':44s} {'LU+solve':>9s} "
+          f"{'rel.res':>8s} {'fill':>5s} {'jac':>6s} {'res':>6s}")
+    for cell_size in args.cell_size:
+        cache = {}
+        grid = settings(args.full)[:1] if args.only_default else settings(args.full)
+        grid += [("interleaved", LinearSolverOptions(method=m)) for m in available_methods() if m != "splu"]
+        for numbering, o in grid:
+            if numbering not in cache:
+                cache[numbering] = jacobian(cell_size, numbering)
+            mesh, s, R, J, t_jac, t_res = cache[numbering]
+            lin = LinearSolver(o, structure={"triangles": s.elem.nodes, "dofs": s.dofs, "n_extra": 3,
+                                             "row_pairing": (0, 1, 3, 2, 5, 4)})
+            best, rel = np.inf, np.nan
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                x = lin.solve(J, -R)
+                best = min(best, time.perf_counter() - t0)
+                rel = float(np.linalg.norm(J @ x + R) / np.linalg.norm(R))
+                if best > args.skip_after:
+                    break
+            label = (f"{o.method} {o.ordering}" + (f" {o.permc_spec}" if o.ordering == "superlu" else "")
+                     + f" thr={o.diag_pivot_thresh:g}" + ("" if o.pair_rows else " unpaired")
+                     + (" equil" if o.equilibrate else ""))
+            fill_ = getattr(lin, "last_fill", float("nan"))
+            print(f"{mesh.n_cells:9d} {s.size:8d} {numbering:11s} {label:44s} {best:8.3f}s {rel:8.1e} "
+                  f"{fill_:5.1f} {t_jac:5.2f}s {t_res:5.3f}s", flush=True)
 
 
 if __name__ == "__main__":

@@ -122,40 +122,48 @@ def test_well_mixed_species(coarse_mesh, scheme, rate):
 
 
 # ------------------------------------------------------------------ manufactured mechanics
-def _mms_errors(meshes, **kw):
+def _mms_errors(meshes, rim_gradient="recovered", **kw):
     sc = scene_from_dict({"parameters": {"outer_pressure": kw.pop("outer_pressure")}})
     mms = ManufacturedMechanics(**kw)
-    hs, l2, h1, infos = [], [], [], []
+    hs, l2, h1, nodal, infos = [], [], [], [], []
     for m in meshes:
-        s = mms.solver(m, sc)
+        s = mms.solver(m, sc, rim_gradient=rim_gradient)
         info = s.step(1.0)
         assert info.converged
         e = mms.errors(s)
         hs.append(np.sqrt(m.area / m.n_cells))
         l2.append(e["l2"])
         h1.append(e["h1"])
+        nodal.append(np.max(np.abs(s.U[:, 0:2] - mms.u(s.skmesh.p).T)))
         infos.append(info)
-    return hs, l2, h1, infos
+    return hs, l2, h1, nodal, infos
 
 
 def test_manufactured_mechanics_dead_rim_load(mms_meshes):
     """Finite strain (|∇u| ~ 0.13), K_r and W from a wavy ξ, rigid modes removed, manufactured
     body force and rim traction (p_o = 0): P1 orders 2 (L2) and 1 (H1)."""
     rate_l2, rate_h1 = 2.0, 1.0
-    hs, l2, h1, _ = _mms_errors(mms_meshes, outer_pressure=0.0)
+    hs, l2, h1, _, _ = _mms_errors(mms_meshes, outer_pressure=0.0)
     assert np.all(observed_rates(hs, l2) > rate_l2 - 0.2), (l2, observed_rates(hs, l2))
     assert np.all(observed_rates(hs, h1) > rate_h1 - 0.1), (h1, observed_rates(hs, h1))
     assert l2[-1] / l2[0] < 0.1
 
 
 def test_manufactured_mechanics_follower_rim_load(mms_meshes):
-    """Same with the follower traction p_o (1 + u_R/R)/J0 (p_o = 0.5 MPa): det F0 on the rim comes
-    from the adjacent triangle's P1 gradient, which is only first-order accurate at the boundary;
-    the L2 order is ≥ 1.8 on the coarse pair and drops towards 1 (nodal errors are O(h))."""
-    hs, l2, h1, _ = _mms_errors(mms_meshes, outer_pressure=0.5)
-    orders = observed_rates(hs, l2)
-    assert orders[0] > 1.8 and orders[-1] > 1.4, (l2, orders)
-    assert np.all(observed_rates(hs, h1) > 0.9)
+    """Same with the follower traction p_o (1 + u_R/R)/J0 (p_o = 0.5 MPa), det F0 on the rim from
+    the patch-recovered gradient: orders 2 (L2, and at the nodes) and 1 (H1)."""
+    rate_l2, rate_h1 = 2.0, 1.0
+    hs, l2, h1, nodal, _ = _mms_errors(mms_meshes, outer_pressure=0.5)
+    assert np.all(observed_rates(hs, l2) > rate_l2 - 0.2), (l2, observed_rates(hs, l2))
+    assert np.all(observed_rates(hs, nodal) > rate_l2 - 0.2), (nodal, observed_rates(hs, nodal))
+    assert np.all(observed_rates(hs, h1) > rate_h1 - 0.1)
+
+
+def test_follower_rim_load_with_element_gradient_is_first_order(mms_meshes):
+    """Why the recovered gradient is the default: with the adjacent triangle's P1 gradient in
+    det F0 the nodal error of u falls only like h (observed ≈ 1.15 on the finest pair)."""
+    hs, l2, h1, nodal, _ = _mms_errors(mms_meshes, rim_gradient="element", outer_pressure=0.5)
+    assert observed_rates(hs, nodal)[-1] < 1.5, (nodal, observed_rates(hs, nodal))
 
 
 # ------------------------------------------------------------------ Jacobian and Newton
@@ -189,7 +197,7 @@ def test_newton_converges_quadratically(mms_meshes):
     """Residual history of a large-load step (u = 0 -> |∇u| ~ 0.13 with follower load): the
     convergence order log(r_{k+1}/r_k)/log(r_k/r_{k-1}) of the last iterations above round-off is
     ≈ 2, and r_{k+1} ≤ C r_k² with one C."""
-    _, _, _, infos = _mms_errors(mms_meshes[1:2], outer_pressure=0.5)
+    *_, infos = _mms_errors(mms_meshes[1:2], outer_pressure=0.5)
     r = np.array(infos[0].residuals)
     r = r[r > 1e-12]                       # above the round-off floor
     assert len(r) >= 4, r

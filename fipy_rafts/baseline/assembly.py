@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["QuadratureData", "element_data", "facet_data", "linearize", "element_residuals", "element_matrices",
-           "SparsePattern", "dof_map"]
+           "recovered_rim_gradient", "SparsePattern", "dof_map"]
 
 COMPLEX_STEP = 1e-30
 
@@ -47,6 +47,9 @@ class QuadratureData:
     X : (n, q, 2)      reference coordinates of the points
     N : (n, q, 2) or None   outward facet normals (facets only)
     element : (n,)     the triangle each row belongs to
+    T_trial, nodes_trial : (n, q, P, 3), (n, P) or None
+        Trial functions when they differ from the test hats (the rim's recovered gradient:
+        values from the P1 trace, gradients from a patch fit over P nodes).
     """
     T: np.ndarray
     dx: np.ndarray
@@ -54,14 +57,22 @@ class QuadratureData:
     X: np.ndarray
     N: np.ndarray | None
     element: np.ndarray
+    T_trial: np.ndarray | None = None
+    nodes_trial: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return self.T.shape[0]
 
+    @property
+    def trial(self):
+        """(T, nodes) of the trial side."""
+        return (self.T, self.nodes) if self.T_trial is None else (self.T_trial, self.nodes_trial)
+
     def interpolate(self, U):
-        """Z[e, q, i, m] from nodal values U (n_nodes, n_fields)."""
-        return np.einsum("eqam,eai->eqim", self.T, U[self.nodes], optimize=True)
+        """Z[e, q, i, m] from nodal values U (n_nodes, n_fields) (trial side)."""
+        T, nodes = self.trial
+        return np.einsum("eqam,eai->eqim", T, U[nodes], optimize=True)
 
 
 def _from_basis(basis, normals=None, element=None):
@@ -132,14 +143,68 @@ def element_residuals(T, dx, Res):
     return np.einsum("eqam,eq,eqim->eai", T, dx, Res, optimize=True)
 
 
-def element_matrices(T, dx, M):
-    """K[e, a, i, b, j] = Σ_q dx T[e,q,a,m] M[e,q,m,l,i,j] T[e,q,b,l], as one batched matmul."""
+def element_matrices(T, dx, M, T_trial=None):
+    """K[e, a, i, b, j] = Σ_q dx T[e,q,a,m] M[e,q,m,l,i,j] T'[e,q,b,l], as one batched matmul
+    (T' = ``T_trial`` or T)."""
+    T_trial = T if T_trial is None else T_trial
     n, q, na = T.shape[:3]
+    nb = T_trial.shape[2]
     nf = M.shape[-1]
     Tw = T * dx[:, :, None, None]
-    C = np.einsum("eqam,eqbl->eabqml", Tw, T).reshape(n, na * na, q * 9)
-    K = np.matmul(C, M.reshape(n, q * 9, nf * nf)).reshape(n, na, na, nf, nf)
+    C = np.einsum("eqam,eqbl->eabqml", Tw, T_trial).reshape(n, na * nb, q * 9)
+    K = np.matmul(C, M.reshape(n, q * 9, nf * nf)).reshape(n, na, nb, nf, nf)
     return K.transpose(0, 1, 3, 2, 4)
+
+
+def recovered_rim_gradient(data: QuadratureData, vertices, triangles):
+    """Trial functions on the rim with a patch-recovered gradient (second-order accurate).
+
+    For each rim facet, the patch is every node of the triangles that share a vertex with the
+    facet's triangle.  A quadratic ``p(x) = c · (1, ξ, η, ξ², ξη, η²)`` (ξ, η coordinates scaled by
+    the patch size about its centre) is fitted to the nodal values in least squares, and ∇p at
+    the facet's quadrature points replaces the triangle's constant P1 gradient; the value stays
+    the P1 trace.  The fit reproduces quadratics, so ∇p = ∇u + O(h²) (the P1 gradient at the rim
+    is only O(h)), and linear fields exactly (homogeneous states stay exact).
+
+    Returns a copy of ``data`` with ``T_trial`` (n, q, P, 3) and ``nodes_trial`` (n, P); short
+    patches are padded with zero weights on their first node.
+    """
+    triangles = np.asarray(triangles)
+    vertices = np.asarray(vertices, float)
+    n_nodes = len(vertices)
+    node_tris = [[] for _ in range(n_nodes)]
+    for t, tri in enumerate(triangles):
+        for v in tri:
+            node_tris[v].append(t)
+    patches = []
+    for e in data.element:
+        tris = set()
+        for v in triangles[e]:
+            tris.update(node_tris[v])
+        nodes = set(triangles[e].tolist())
+        others = sorted(set(triangles[list(tris)].ravel().tolist()) - nodes)
+        patches.append(list(triangles[e]) + others)     # the triangle's own nodes first
+    P = max(len(p) for p in patches)
+    n, q = data.dx.shape
+    T_trial = np.zeros((n, q, P, 3))
+    nodes_trial = np.zeros((n, P), dtype=np.int64)
+    for f, patch in enumerate(patches):
+        pts = vertices[patch]
+        centre = pts.mean(axis=0)
+        h = np.max(np.linalg.norm(pts - centre, axis=1))
+        xi, eta = ((pts - centre) / h).T
+        A = np.stack([np.ones_like(xi), xi, eta, xi ** 2, xi * eta, eta ** 2], axis=1)
+        Ainv = np.linalg.pinv(A)                        # (6, k)
+        xq, eq = ((data.X[f] - centre) / h).T           # (q,)
+        k = len(patch)
+        T_trial[f, :, :k, 1] = (Ainv[1][None] + 2 * xq[:, None] * Ainv[3][None] + eq[:, None] * Ainv[4][None]) / h
+        T_trial[f, :, :k, 2] = (Ainv[2][None] + xq[:, None] * Ainv[4][None] + 2 * eq[:, None] * Ainv[5][None]) / h
+        T_trial[f, :, :3, 0] = data.T[f, :, :, 0]       # P1 trace values (own nodes first)
+        nodes_trial[f, :k] = patch
+        nodes_trial[f, k:] = patch[0]
+    if not np.array_equal(nodes_trial[:, :3], data.nodes):
+        raise RuntimeError("rim patch: triangle nodes out of order")
+    return dataclasses.replace(data, T_trial=T_trial, nodes_trial=nodes_trial)
 
 
 def dof_map(nodes, n_nodes, n_fields, ordering="interleaved"):

@@ -60,12 +60,14 @@ def available_methods():
     return out
 
 
-def node_block_permutation(triangles, dofs, n_extra, row_pairing=None, pair_rows=True):
+def node_block_permutation(triangles, dofs, n_extra, row_pairing=None, pair_rows=True, couplings=()):
     """Row and column permutations of the bordered system for a block node ordering.
 
     Parameters
     ----------
     triangles : (n_triangles, 3) node indices
+    couplings : iterable of (test_nodes (n, a), trial_nodes (n, b)) further node couplings
+        (e.g. the rim's recovered-gradient patches), added to the node graph
     dofs : (n_nodes, n_fields) global dof of each (node, field)
     n_extra : number of trailing unknowns (multipliers), kept last
     row_pairing : field order of the rows within a node block (default: identity)
@@ -74,8 +76,15 @@ def node_block_permutation(triangles, dofs, n_extra, row_pairing=None, pair_rows
     """
     triangles = np.asarray(triangles)
     n_nodes, n_fields = dofs.shape
-    rows = np.repeat(triangles, 3, axis=1).ravel()
-    cols = np.tile(triangles, (1, 3)).ravel()
+    rows = [np.repeat(triangles, 3, axis=1).ravel()]
+    cols = [np.tile(triangles, (1, 3)).ravel()]
+    for test, trial in couplings:
+        test, trial = np.asarray(test), np.asarray(trial)
+        r = np.broadcast_to(test[:, :, None], test.shape + trial.shape[1:2]).ravel()
+        c = np.broadcast_to(trial[:, None, :], test.shape + trial.shape[1:2]).ravel()
+        rows += [r, c]
+        cols += [c, r]
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
     graph = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_nodes, n_nodes))
     graph = (graph + 10.0 * sp.eye(n_nodes)).tocsc()   # diagonally dominant: no pivoting
     perm_c = spla.splu(graph, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,

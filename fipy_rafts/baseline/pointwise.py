@@ -45,7 +45,9 @@ Rim (follower traction, rows u_a):  :math:`r^{\\Gamma}_a = -T_R N_a - g_a`,
 :math:`T_R = p_o (1 + u\\cdot X/|X|^2)/J_0`, where :math:`u\\cdot X/|X|^2` is
 :math:`u_R/R` on the exact circle and stays exact for homogeneous states on the
 polygonal Gmsh rim; :math:`N` is the facet normal and :math:`J_0` the
-determinant of the adjacent triangle's :math:`F_0` (the full gradient);
+determinant of the full :math:`F_0` at the rim point, from the gradient the
+solver supplies in ``Z`` (a patch-recovered, second-order gradient by default,
+or the adjacent triangle's constant P1 gradient);
 :math:`g` a manufactured extra traction (verification only).
 """
 from __future__ import annotations

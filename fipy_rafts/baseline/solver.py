@@ -43,7 +43,7 @@ import scipy.sparse as sp
 from .. import kinetics
 from ..ligand import make_ligand
 from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
-                       linearize)
+                       linearize, recovered_rim_gradient)
 from .linear import LinearSolver, LinearSolverOptions
 from .pointwise import (BULK_INPUTS, MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U2, XI, ZETA, PointParameters,
                         bulk_residual, eta_of_trC, kinematics, rim_residual)
@@ -92,6 +92,11 @@ class MonolithicSolver:
         Global dof numbering (node-major or field-major).
     chunk_size : int
         Triangles linearised at once (memory ~ 2.5 kB × quadrature points × chunk).
+    rim_gradient : {"recovered", "element"}
+        ∇u used for det F0 in the follower traction on the rim: a quadratic least-squares patch
+        fit (second order; :func:`~fipy_rafts.baseline.assembly.recovered_rim_gradient`) or the
+        adjacent triangle's constant P1 gradient (first order at the rim: the L2 error of u
+        then converges at order 1).
     body_force, rim_traction : callables or None
         Manufactured loads for verification: ``body_force(X) -> (..., 2)`` and
         ``rim_traction(X, N) -> (..., 2)`` at reference points (added to the physics).
@@ -112,7 +117,8 @@ class MonolithicSolver:
     """
 
     def __init__(self, mesh, scene, *, linear_solver=None, time_scheme="bdf1", quadrature_order=4,
-                 ordering="interleaved", chunk_size=256, body_force=None, rim_traction=None, law=None):
+                 ordering="interleaved", chunk_size=256, rim_gradient="recovered", body_force=None,
+                 rim_traction=None, law=None):
         from skfem import MeshTri
 
         if time_scheme not in ("bdf1", "bdf2"):
@@ -126,7 +132,11 @@ class MonolithicSolver:
             linear_solver = LinearSolverOptions(method=linear_solver)
         self.skmesh = MeshTri(np.asarray(mesh.vertices, float).T.copy(), np.asarray(mesh.triangles).T.copy())
         self.elem = element_data(self.skmesh, quadrature_order)
+        if rim_gradient not in ("recovered", "element"):
+            raise ValueError(f"rim_gradient {rim_gradient!r}: expected 'recovered' or 'element'")
         self.rim = facet_data(self.skmesh, quadrature_order)
+        if rim_gradient == "recovered":
+            self.rim = recovered_rim_gradient(self.rim, self.skmesh.p.T, self.skmesh.t.T)
         self.n_nodes = self.skmesh.p.shape[1]
         self.n_field_dofs = N_FIELDS * self.n_nodes
         self.size = self.n_field_dofs + 3
@@ -138,7 +148,8 @@ class MonolithicSolver:
         # rows of a node block: each species' μ-equation on the species column (see linear.py)
         self.linear = LinearSolver(linear_solver, structure={
             "triangles": self.elem.nodes, "dofs": self.dofs, "n_extra": 3,
-            "row_pairing": (U1, U2, MU_XI, XI, MU_ZETA, ZETA)})
+            "row_pairing": (U1, U2, MU_XI, XI, MU_ZETA, ZETA),
+            "couplings": [(self.rim.nodes, self.rim.trial[1])]})
         self._build_pattern()
         self._body = None if body_force is None else np.asarray(body_force(self.elem.X), float)
         self._rim_extra = None if rim_traction is None else np.asarray(rim_traction(self.rim.X, self.rim.N), float)
@@ -191,10 +202,11 @@ class MonolithicSolver:
 
     def _build_pattern(self):
         def block(data):
-            d = self.dofs[data.nodes]  # (n, 3, 6)
-            n = d.shape[0]
-            rows = np.broadcast_to(d[:, :, :, None, None], (n, 3, N_FIELDS, 3, N_FIELDS))
-            cols = np.broadcast_to(d[:, None, None, :, :], (n, 3, N_FIELDS, 3, N_FIELDS))
+            d = self.dofs[data.nodes]  # (n, 3, 6) test side
+            dt = self.dofs[data.trial[1]]  # (n, P, 6) trial side
+            n, na, nb = d.shape[0], d.shape[1], dt.shape[1]
+            rows = np.broadcast_to(d[:, :, :, None, None], (n, na, N_FIELDS, nb, N_FIELDS))
+            cols = np.broadcast_to(dt[:, None, None, :, :], (n, na, N_FIELDS, nb, N_FIELDS))
             return rows, cols
         c = self._B_coo
         groups = [block(self.elem), block(self.rim),
@@ -290,14 +302,14 @@ class MonolithicSolver:
             extra = None if extra is None else extra[:, None]
         Res, M = linearize(lambda Zc: rim_residual(Zc, X, N, prm.outer_pressure, extra), Zf, want_jacobian,
                            RIM_INPUTS)
-        Rloc = element_residuals(f.T, f.dx, Res)
+        Rloc = element_residuals(f.T, f.dx, Res)      # tested with the P1 hats of the triangle
         R += np.bincount(self.dofs[f.nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
         Uflat = self._flatten(U)
         R[:self.n_field_dofs] += self.B.T @ lam
         R[self.n_field_dofs:] = self.B @ Uflat - self.constraint_target
         if not want_jacobian:
             return R, None
-        K = element_matrices(f.T, f.dx, M)
+        K = element_matrices(f.T, f.dx, M, f.trial[0])
         self.pattern.add(data, 1, K)
         self.pattern.add(data, 2, self._B_coo.data)
         self.pattern.add(data, 3, self._B_coo.data)
