@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from fipy_rafts import kinetics
-from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, homogeneous_J0, homogeneous_curve,
-                                 run_monolithic)
+from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, SpeciesBoundsError, homogeneous_J0,
+                                 homogeneous_curve, run_monolithic)
 from fipy_rafts.baseline.manufactured import ManufacturedMechanics
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.scene import scene_from_dict
@@ -259,3 +259,14 @@ def test_run_monolithic_and_cell_fields(coarse_mesh):
     assert a.converged and b.converged
     assert s.step(1.0).converged                       # again from the restored state
     assert np.allclose(s.U, other.U, atol=1e-10)
+
+
+def test_species_bounds_stop_the_run(coarse_mesh):
+    """A run whose species leave [species_min, species_max] stops with SpeciesBoundsError."""
+    sc = scene_from_dict({"ligand": {"pattern": "uniform", "kernel": "step", "kernel_scale": 10.0,
+                                     "amount_ratio": 10.0},
+                          "solver": {"species_max": 0.3}, "time": {"dt_initial": 0.05, "adaptive": False}})
+    s = MonolithicSolver(coarse_mesh, sc)
+    with pytest.raises(SpeciesBoundsError, match="xi"):
+        s.advance(10.0)
+    assert 0 < s.t < 10.0

@@ -50,7 +50,11 @@ from .pointwise import (BULK_INPUTS, MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun"]
+__all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun", "SpeciesBoundsError"]
+
+
+class SpeciesBoundsError(RuntimeError):
+    """A species left the scene's [solver.species_min, solver.species_max] (the run stops)."""
 
 
 @dataclasses.dataclass
@@ -233,6 +237,7 @@ class MonolithicSolver:
         self.U_prev = None
         self.dt_prev = None
         self.steps = 0
+        self._dt_next = None
 
     def state(self) -> dict:
         """A copy of everything :meth:`step` depends on."""
@@ -462,10 +467,12 @@ class MonolithicSolver:
 
         ``stop_times`` are hit exactly (output times; kernel breakpoints are added).
         ``callback(solver, info)`` runs after every accepted step. Raises RuntimeError when the
-        step would fall below ``time.dt_min``."""
+        step would fall below ``time.dt_min``, :class:`SpeciesBoundsError` when a nodal ξ or ζ
+        leaves ``[solver.species_min, solver.species_max]``."""
         tc = self.scene.time
         adaptive = tc.adaptive if adaptive is None else adaptive
-        dt = tc.dt_initial if dt is None else dt
+        if dt is None:
+            dt = getattr(self, "_dt_next", None) or tc.dt_initial
         order = 1 if self.time_scheme == "bdf1" else 2
         marks = sorted({float(s) for s in tuple(stop_times) + tuple(self.ligand.kernel.breakpoints())
                         if self.t < s < t_end} | {float(t_end)})
@@ -473,9 +480,11 @@ class MonolithicSolver:
         eps = 1e-12 * max(1.0, abs(t_end))
         while self.t < t_end - eps:
             nxt = next(m for m in marks if m > self.t + eps)
-            h = min(dt, tc.dt_max, nxt - self.t)
+            dt = min(dt, tc.dt_max)
+            h = min(dt, nxt - self.t)
             if nxt - self.t - h < 1e-3 * h:
                 h = nxt - self.t
+            capped = h < dt
             saved = self.state()
             info = self.step(h)
             if not info.converged:
@@ -492,11 +501,22 @@ class MonolithicSolver:
                     dt = max(h * factor, tc.dt_min)
                     log.debug("t=%g: step %g rejected (error %.3g)", self.t, h, e)
                     continue
-                dt = h * factor
+                dt = max(dt, h * factor) if capped else h * factor
+            self._dt_next = dt
             accepted.append(info)
+            self._check_species_bounds()
             if callback is not None:
                 callback(self, info)
         return accepted
+
+    def _check_species_bounds(self):
+        """Stop (SpeciesBoundsError) when a nodal ξ or ζ leaves [solver.species_min, species_max]."""
+        lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
+        for name, col in (("xi", XI), ("zeta", ZETA)):
+            vmin, vmax = float(self.U[:, col].min()), float(self.U[:, col].max())
+            if vmin < lo or vmax > hi:
+                raise SpeciesBoundsError(f"t = {self.t:g}: {name} in [{vmin:.4g}, {vmax:.4g}] left "
+                                         f"[solver.species_min, species_max] = [{lo:g}, {hi:g}]")
 
     # ------------------------------------------------------------------ outputs
     def nodal_fields(self) -> dict:
