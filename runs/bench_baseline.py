@@ -29,10 +29,10 @@ from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.scene import scene_from_dict
 
 
-def jacobian(cell_size, ordering):
+def jacobian(cell_size, ordering, rim_gradient="recovered"):
     mesh = build_mesh(MeshSpec(cell_size=cell_size))
     scene = scene_from_dict({"initial": {"noise": 0.02}})
-    s = MonolithicSolver(mesh, scene, ordering=ordering)
+    s = MonolithicSolver(mesh, scene, ordering=ordering, rim_gradient=rim_gradient)
     a0, a1, a2 = s._bdf(1e-3)
     hist = s._history((a0, a1, a2))
     alpha = s.alpha(1e-3)
@@ -80,8 +80,7 @@ def main(argv=None):
             if numbering not in cache:
                 cache[numbering] = jacobian(cell_size, numbering)
             mesh, s, R, J, t_jac, t_res = cache[numbering]
-            lin = LinearSolver(o, structure={"triangles": s.elem.nodes, "dofs": s.dofs, "n_extra": 3,
-                                             "row_pairing": (0, 1, 3, 2, 5, 4)})
+            lin = LinearSolver(o, structure=s.linear_structure)
             best, rel = np.inf, np.nan
             for _ in range(args.repeat):
                 t0 = time.perf_counter()

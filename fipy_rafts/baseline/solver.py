@@ -150,10 +150,11 @@ class MonolithicSolver:
         self._build_constraints()
         self.constraint_target = np.zeros(3)
         # rows of a node block: each species' μ-equation on the species column (see linear.py)
-        self.linear = LinearSolver(linear_solver, structure={
+        self.linear_structure = {
             "triangles": self.elem.nodes, "dofs": self.dofs, "n_extra": 3,
             "row_pairing": (U1, U2, MU_XI, XI, MU_ZETA, ZETA),
-            "couplings": [(self.rim.nodes, self.rim.trial[1])]})
+            "couplings": [(self.rim.nodes, self.rim.trial[1])]}
+        self.linear = LinearSolver(linear_solver, structure=self.linear_structure)
         self._build_pattern()
         self._body = None if body_force is None else np.asarray(body_force(self.elem.X), float)
         self._rim_extra = None if rim_traction is None else np.asarray(rim_traction(self.rim.X, self.rim.N), float)
