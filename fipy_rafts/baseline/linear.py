@@ -2,12 +2,22 @@
 
 scipy's SuperLU (:func:`scipy.sparse.linalg.splu`) is the default and the
 only required solver.  On these coupled Jacobians its speed is dominated by
-*pivoting*: the mixed Cahn–Hilliard block pairs a mass-matrix diagonal (μ rows,
-~h²) with large off-diagonal mobility entries (~L), so threshold partial pivoting
-(``diag_pivot_thresh`` 0.1 or 1) keeps swapping rows and destroys the fill-reducing
-order (measured on a 2.9k-triangle disk, 9.2k unknowns: fill 95× and 40 s at
-threshold 0.1 against fill 6× and 0.2–0.4 s with diagonal pivots; SuperLU's own
-``MMD_AT_PLUS_A`` on the whole matrix took 11–79 s, ``COLAMD`` 0.5–7 s).
+*pivoting* and by the column order: the mixed Cahn–Hilliard block pairs a
+mass-matrix diagonal (μ rows, ~h²) with large off-diagonal mobility entries (~L),
+so threshold partial pivoting keeps swapping rows and destroys any fill-reducing
+order.  Measured by ``runs/bench_baseline.py`` (2.9k triangles, 9.2k unknowns, one
+core, shared machine; factorise + solve, fill = nnz(L+U)/nnz(J)):
+
+    ================================================  ========  =====
+    setting                                           time      fill
+    ================================================  ========  =====
+    node-mmd, paired rows, threshold 1e-3 (default)   0.25-0.33 s  5.6
+    node-mmd, threshold 1e-2                          1.3 s     12.6
+    SuperLU COLAMD, threshold 1e-3 / 0.1 / 1.0        1.3 / 1.9 / 3.8 s   20 / 27 / 42
+    SuperLU MMD_AT_PLUS_A or MMD_ATA (any threshold)  4-80 s    (not kept)
+    ================================================  ========  =====
+
+and with the default: 4.8k unknowns 0.06 s, 18k 0.55 s, 36k 1.2 s, 62k (20k triangles) 5.6 s.
 
 Default (``ordering="node-mmd"``), measured fastest by ``runs/bench_baseline.py``:
 
@@ -25,7 +35,8 @@ only when asked for (or with ``method="auto"``) and when importable: ``pypardiso
 PARDISO) and ``umfpack`` (scikit-umfpack); neither is installed here.
 
 Row/column equilibration (``equilibrate=True``) divides each row and then each column by its
-largest magnitude before factorising (off by default: it did not change the pivoting).
+largest magnitude before factorising (off by default: with the default ordering it raised
+the fill from 5.6 to 9.9).
 """
 from __future__ import annotations
 
