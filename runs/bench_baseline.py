@@ -22,7 +22,6 @@ import argparse
 import time
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from fipy_rafts.baseline import LinearSolver, LinearSolverOptions, MonolithicSolver, available_methods
 from fipy_rafts.mesh import MeshSpec, build_mesh
