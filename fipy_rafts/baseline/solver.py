@@ -26,6 +26,15 @@ Discretisation
   ``rtol = tol``; accept when ≤ 1, next ``Δt ← Δt·min(2, max(0.2, 0.9 e^{−1/(p+1)}))`` within
   ``[dt_min, dt_max]``; a failed Newton halves the step.
 
+Scene keys: ``[parameters]``, ``[viscosity]`` (any registered law: the Jacobian uses its
+``value`` and ``derivative``), ``[ligand]`` (the pattern is evaluated and normalised to mean 1 at
+the element quadrature points; a ``file`` pattern, given at the cells, is taken piecewise
+constant), ``[initial]``, ``[time]`` (all keys), ``[solver]`` ``newton_tolerance``,
+``newton_max_iterations``, ``species_min``/``species_max`` (a run stops with
+:class:`SpeciesBoundsError`).  Staggered-only keys (``coupling*``, ``max_sweeps``,
+``linear_solver``, ``mechanics``) are ignored: the viscous term is always kept, implicitly, and the
+linear solves are always direct (:mod:`fipy_rafts.baseline.linear`).
+
 Initial state: u = 0, ξ = ξ⁰ (+ uniform noise in [−a, a] at the nodes, ``initial.noise``,
 numpy PCG64 with ``initial.noise_seed``: the nodes are not the FiPy cells, so a noisy run is not
 the staggered solver's realisation), ζ = ζ⁰, μ_i = f′(n_i) (μ has no time derivative: the first
