@@ -81,14 +81,37 @@ def run_staggered(scene, mesh, times) -> SolverRun:
 
 
 def run_monolithic(scene, mesh, times) -> SolverRun:
-    """Run the monolithic FE baseline in memory, keeping the (cell-averaged) fields at ``times``."""
-    from .baseline import run_monolithic as _run
+    """Run the monolithic FE baseline in memory: its cell-averaged fields at ``times`` and the
+    observables after every accepted step (same columns as the staggered solver)."""
+    from .baseline import MonolithicSolver
+    from .observables import snapshot_observables
+
+    eta0 = scene.viscosity.eta0
+    tau = scene.viscosity.tau if scene.viscosity.law == "strain-sensitive" else 0.0
+    obs = scene.observables
+    rows, fields = [], {}
+
+    def observe(solver, info):
+        f = solver.cell_fields()
+        row = snapshot_observables(f["area"], f["xi"], f["zeta"], f["phi"], f["trC"], f["Kr"], eta0=eta0,
+                                   tau=tau, raft_threshold=obs.raft_threshold, raft_sharpness=obs.raft_sharpness)
+        row["t"] = solver.t
+        rows.append(row)
+        for t in times:
+            if abs(solver.t - t) <= 1e-9 * max(1.0, t):
+                fields[float(t)] = {k: np.array(v) for k, v in f.items()}
 
     t0 = time.perf_counter()
-    out = _run(scene, mesh=mesh, snapshot_times=list(times))
-    return SolverRun("monolithic", scene.mesh.cell_size, scene.time.tolerance, mesh, out["fields"],
-                     out["series"], time.perf_counter() - t0, out["steps"], out["iterations"],
-                     out.get("status", "ok"))
+    solver = MonolithicSolver(mesh, scene)
+    observe(solver, None)
+    steps, status = [], "ok"
+    try:
+        for t in sorted(set(float(x) for x in times if x > 0)):
+            steps += solver.advance(t, stop_times=times, callback=observe)
+    except RuntimeError as exc:
+        status = f"stopped: {exc}"
+    return SolverRun("monolithic", scene.mesh.cell_size, scene.time.tolerance, mesh, fields, _series_dict(rows),
+                     time.perf_counter() - t0, len(steps), int(sum(s.iterations for s in steps)), status)
 
 
 def transfer(source_mesh, values, target_points):
