@@ -851,7 +851,7 @@ class MechanicsSolver:
         n = g.n_cells
         result.loads = (np.array(np.broadcast_to(np.asarray(W, dtype=float), (n,))),
                         np.array(np.broadcast_to(np.asarray(Kr, dtype=float), (n,))))
-        log.info("mechanics: %d Newton iterations, rel. residual %.2e, %.2f s", it, history[-1], result.seconds)
+        log.debug("mechanics: %d Newton iterations, rel. residual %.2e, %.2f s", it, history[-1], result.seconds)
         return result
 
     def _diagnose(self, info, W):

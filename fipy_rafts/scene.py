@@ -184,6 +184,8 @@ class SolverConfig:
     coupling: str = _f("anderson", "choice", "staggered sweeps: plain Gauss-Seidel or accelerated",
                        choices=("gauss-seidel", "aitken", "anderson"))
     coupling_tolerance: float = _f(1e-6, "", "relative coupled residual per step", _positive)
+    fixed_stress: bool = _f(True, "bool", "fixed-stress split: species solves include the local mechanical "
+                            "response w_i^2/(4G) implicitly (false: plain staggering)")
     max_sweeps: int = _f(30, "int", "sweeps per step before the step is rejected",
                          lambda n: None if n >= 1 else "must be >= 1")
     newton_tolerance: float = _f(1e-8, "", "relative nonlinear residual of the mechanics", _positive)

@@ -136,6 +136,11 @@ class Simulation:
                                         max_iterations=sc.solver.newton_max_iterations)
         else:
             log.info("local-linear mechanics: phi = 1 + W/(4G), no mechanics solve")
+        if mode != "none" and sc.solver.fixed_stress:
+            w_xi, w_zeta = P.couplings
+            self.species.set_fixed_stress(w_xi ** 2 / (4 * P.shear_modulus), w_zeta ** 2 / (4 * P.shear_modulus))
+            log.info("fixed-stress split: c = %.3g, %.3g MPa", w_xi ** 2 / (4 * P.shear_modulus),
+                     w_zeta ** 2 / (4 * P.shear_modulus))
         if not P.include_zeta:
             log.info("include_zeta = false: zeta frozen at %g, not solved", sc.initial.zeta)
         if self.law.strain_dependent:

@@ -120,6 +120,7 @@ import numpy as np
 from scipy.sparse.linalg import splu
 from fipy import CellVariable, DiffusionTerm, FaceVariable, ImplicitSourceTerm, TransientTerm
 from fipy.solvers.scipy import LinearGMRESSolver, LinearLUSolver
+from fipy.tools import numerix
 
 from .kinetics import remodelling_jacobian
 
@@ -300,6 +301,23 @@ def discrete_gradient_energy(fmesh, values, coefficient=1.0) -> float:
 
 
 # ---------------------------------------------------------------- one (n, psi) pair
+class _MatrixSourceTerm(ImplicitSourceTerm):
+    """An ImplicitSourceTerm that stays in the matrix whatever the sign of its coefficient.
+
+    FiPy moves an implicit source to the right-hand side (evaluated at the current iterate) in the
+    cells where its sign would weaken the diagonal.  In the ψ row of the coupled (n, ψ) pair the
+    term's coefficient multiplies n, not ψ, so that rule does not protect any diagonal; keeping it
+    implicit is what the fixed-stress split (a negative coefficient) needs.
+    """
+
+    def _getWeight(self, var, transientGeomCoeff=None, diffusionGeomCoeff=None):
+        weight = super()._getWeight(var, transientGeomCoeff, diffusionGeomCoeff)
+        diagonal = numerix.asarray(weight["diagonal"])
+        weight["diagonal"] = numerix.ones(diagonal.shape, dtype=bool)
+        weight["b vector"] = numerix.zeros(var.shape, "d")
+        return weight
+
+
 class _Pair:
     """The coupled FiPy equations of one species; built once, driven through Variables.
 
@@ -328,6 +346,8 @@ class _Pair:
         self.explicit = np.zeros(fmesh.numberOfCells)
         self.theta = th = float(theta)
         self.solver = solver
+        #: c_fs = w_i²/(4G) of the fixed-stress split (0: plain staggering), set by the stepper
+        self.fixed_stress = 0.0
         self.mobility_law = mobility_law
         self.mobility_constant = float(mobility)
         if scheme == "stabilized":
@@ -348,7 +368,7 @@ class _Pair:
                 + ImplicitSourceTerm(coeff=self.rate, var=n) + self.rhs_n)
         rhs_mu = self.rhs_mu - DiffusionTerm(coeff=self.gradient, var=n)
         if scheme != "explicit":
-            rhs_mu = rhs_mu + ImplicitSourceTerm(coeff=self.curvature, var=n)
+            rhs_mu = rhs_mu + _MatrixSourceTerm(coeff=self.curvature, var=n)
         eq_psi = ImplicitSourceTerm(coeff=self.inv_kr, var=self.psi) == rhs_mu
         self.equation = eq_n & eq_psi
 
@@ -373,8 +393,11 @@ class _Pair:
         else:
             c = 0.0
             explicit = w.derivative(old)
-        self.curvature.setValue(c)
-        self.rhs_mu.setValue(coupling + explicit)
+        # fixed-stress split: the local mechanical response −c_fs (n − n_k) of μ is implicit,
+        # consistent at convergence of the coupling iterations (n = n_k)
+        fs = self.fixed_stress
+        self.curvature.setValue(c - fs)
+        self.rhs_mu.setValue(coupling + explicit + fs * n)
         self.inv_kr.setValue(inv_kr)
         self.rate.setValue(self.theta * rate)
         self.rhs_n.setValue(self.source + self.explicit)
@@ -584,6 +607,20 @@ class SpeciesSolver:
         if "alpha" in state:
             self._alpha_old = _cell_array(state["alpha"], self.n_cells, "alpha")
         self._update_explicit()
+
+    def set_fixed_stress(self, xi=0.0, zeta=0.0):
+        """Stiffnesses c_i of the fixed-stress split of the species ⇄ mechanics coupling.
+
+        With c_i = w_i²/(4G) the species solve includes the local linear mechanical response
+        δφ ≈ w_i δn_i/(4G) implicitly: μ_i gets −c_i (n_i − n_i^k), n^k the previous coupling
+        iterate.  The term vanishes at convergence; it turns the staggered iteration from one whose
+        gain exceeds 1 in the spinodal (every unstable mode) into one that only sees the mismatch
+        between the true mechanics and its local estimate (cf. the fixed-stress split of Biot
+        poromechanics, Kim, Tchelepi & Juanes 2011).
+        """
+        self._xi_pair.fixed_stress = float(xi)
+        if self._zeta_pair is not None:
+            self._zeta_pair.fixed_stress = float(zeta)
 
     def accept(self):
         """The new state becomes the old state."""

@@ -150,3 +150,22 @@ def test_literal_set_stops_or_runs_without_nan():
         assert "range" in str(exc) or "dt_min" in str(exc) or "non-finite" in str(exc)
         return
     assert np.all(np.isfinite(sim.fields()["xi"]))
+
+
+def test_fixed_stress_split_converges_to_the_same_answer_in_fewer_sweeps():
+    # inside the spinodal (xi = 0.3 with seeded noise, growth time ~0.5 ms): the regime where plain
+    # staggering needs many sweeps per step
+    out = {}
+    for fixed_stress in (False, True):
+        sc = small_scene(solver={"fixed_stress": fixed_stress, "coupling": "gauss-seidel",
+                                 "coupling_tolerance": 1e-9, "max_sweeps": 200},
+                         initial={"xi": 0.3, "noise": 0.01, "noise_seed": 3},
+                         mesh={"cell_size": "0.5 um", "radius": "2 um"},
+                         time={"end": "2e-2 s", "dt_initial": "5e-3 s", "adaptive": False},
+                         ligand={"kernel": "none"})
+        sim = run_fixed(sc)
+        out[fixed_stress] = (sim.fields(), sim.sweeps_total)
+    for f in ("xi", "phi"):
+        np.testing.assert_allclose(out[True][0][f], out[False][0][f], atol=1e-7)
+    # measured: 41 vs 82 sweeps over 4 steps
+    assert out[True][1] <= 0.75 * out[False][1], (out[True][1], out[False][1])
