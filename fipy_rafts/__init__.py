@@ -10,9 +10,25 @@ in the repository's MODEL notes; the public API is flat:
 """
 from .mesh import MeshSpec, MembraneMesh, build_mesh
 from .scene import Scene, SceneError, load_scene, scene_from_dict
+from .stability import analyze_scene, growth_rate
 from .units import UnitError, to_internal
+from .viscosity import LAWS, make_law
+from .wellmixed import homogeneous_stretch, solve_well_mixed
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    # the FiPy-based solvers load on first use (importing FiPy takes a second)
+    lazy = {"SpeciesSolver": "species", "CahnHilliard": "species", "MechanicsSolver": "mechanics",
+            "Simulation": "simulation", "run_scene": "simulation", "MonolithicSolver": "baseline"}
+    if name in lazy:
+        import importlib
+        return getattr(importlib.import_module(f".{lazy[name]}", __name__), name)
+    raise AttributeError(f"module 'fipy_rafts' has no attribute {name!r}")
+
+
 __all__ = ["MeshSpec", "MembraneMesh", "build_mesh", "Scene", "SceneError", "load_scene",
-           "scene_from_dict", "UnitError", "to_internal", "__version__"]
+           "scene_from_dict", "UnitError", "to_internal", "analyze_scene", "growth_rate", "LAWS", "make_law",
+           "homogeneous_stretch", "solve_well_mixed", "SpeciesSolver", "CahnHilliard", "MechanicsSolver",
+           "Simulation", "run_scene", "MonolithicSolver", "__version__"]

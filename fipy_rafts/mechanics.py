@@ -112,6 +112,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .wellmixed import homogeneous_stretch  # noqa: F401  (re-exported: the §9 root)
+
 from .fv_operators import (FVGeometry, face_gradient_operators, face_interpolation_operator,
                            face_normal_difference_operators, fv_geometry, nested_dissection_order)
 
@@ -225,33 +227,6 @@ def nominal_stress_and_tangent(F, G, W, law=None, F_old=None, dt=None):
 
 
 # --------------------------------------------------------------------------- exact homogeneous states
-
-def homogeneous_stretch(G, p_o, W=0.0, Kr=1.0, *, tol=1e-14):
-    """Root J0 > 0 of the homogeneous follower-traction balance (MODEL.md §9)::
-
-        G (J0 − J0⁻²) + W/J0 = p_o/K_r
-
-    Multiplying by J0², f(J) = G(J³ − 1) + W J − (p_o/K_r) J² — solved by
-    bracketed Newton/bisection.  Returns J0 (φ = 1/J0, λ = √J0).
-    """
-    from scipy.optimize import brentq
-
-    q = p_o / Kr
-
-    def f(J):
-        return G * (J - J ** -2) + W / J - q
-
-    lo, hi = 1e-6, 1.0
-    while f(hi) < 0:
-        hi *= 2.0
-        if hi > 1e8:
-            raise ValueError("homogeneous_stretch: no root (load exceeds the membrane's capacity)")
-    while f(lo) > 0:
-        lo *= 0.5
-        if lo < 1e-300:
-            raise ValueError("homogeneous_stretch: no root")
-    return brentq(f, lo, hi, xtol=tol * 1e-3, rtol=4 * np.finfo(float).eps, maxiter=500)
-
 
 def homogeneous_creep_rhs(J, G, p_o, W=0.0, Kr=1.0, eta=1.0):
     """dJ0/dt of homogeneous Kelvin–Voigt creep, 3 η J̇0/J0 = p_o/K_r − G(J0 − J0⁻²) − W/J0.

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
+from ..wellmixed import homogeneous_stretch
 
 from .. import kinetics
 
@@ -27,13 +27,8 @@ __all__ = ["homogeneous_J0", "homogeneous_curve"]
 
 
 def homogeneous_J0(shear_modulus, outer_pressure, W=0.0, Kr=1.0):
-    """Root J0 of G(J0 − J0⁻²) + W/J0 = p_o/K_r (the one in [0.05, 20] nearest the bracket's
-    sign change; unique when W ≥ 0)."""
-    G = shear_modulus
-
-    def g(J):
-        return G * (J - J ** -2) + W / J - outer_pressure / Kr
-    return brentq(g, 0.05, 20.0, xtol=1e-15, rtol=1e-15)
+    """Root J0 of G(J0 − J0⁻²) + W/J0 = p_o/K_r: :func:`fipy_rafts.wellmixed.homogeneous_stretch`."""
+    return homogeneous_stretch(shear_modulus, outer_pressure, W, Kr)
 
 
 def homogeneous_curve(scene, t_eval, law=None, J_initial=1.0, rtol=1e-11, atol=1e-13):
