@@ -192,6 +192,17 @@ class MembraneMesh:
     def boundary_vertices(self) -> np.ndarray:
         return np.unique(self.face_vertices[self.boundary_faces])
 
+    def triangle_angles(self) -> np.ndarray:
+        """The three interior angles of every triangle, degrees, shape (n_cells, 3)."""
+        v, t = self.vertices, self.triangles
+        angles = []
+        for i in range(3):
+            p, q, r = v[t[:, i]], v[t[:, (i + 1) % 3]], v[t[:, (i + 2) % 3]]
+            e1, e2 = q - p, r - p
+            cosang = np.einsum("ij,ij->i", e1, e2) / (np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1))
+            angles.append(np.degrees(np.arccos(np.clip(cosang, -1, 1))))
+        return np.stack(angles, axis=1)
+
     def quality(self) -> dict:
         """Mesh-quality figures: counts, edge lengths, minimum angle, non-orthogonality.
 
@@ -200,13 +211,7 @@ class MembraneMesh:
         cell centres); ``max_face_angle_deg`` the worst interior face angle.
         """
         v = self.vertices
-        t = self.triangles
-        angles = []
-        for i in range(3):
-            p, q, r = v[t[:, i]], v[t[:, (i + 1) % 3]], v[t[:, (i + 2) % 3]]
-            e1, e2 = q - p, r - p
-            cosang = np.einsum("ij,ij->i", e1, e2) / (np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1))
-            angles.append(np.degrees(np.arccos(np.clip(cosang, -1, 1))))
+        angles = self.triangle_angles()
         edge = np.linalg.norm(v[self.face_vertices[:, 1]] - v[self.face_vertices[:, 0]], axis=1)
         m = self.fipy
         interior = ~self.boundary_faces

@@ -149,13 +149,7 @@ def plot_timeseries(csv_path, png_path, title: str = "", dpi: int = 110):
 def plot_mesh_quality(mesh, path, title: str = "", dpi: int = 110):
     """The triangulation, the histogram of triangle angles (log counts) and ``mesh.quality()``."""
     v, t = mesh.vertices, mesh.triangles
-    angles = []
-    for i in range(3):
-        p, q, r = v[t[:, i]], v[t[:, (i + 1) % 3]], v[t[:, (i + 2) % 3]]
-        e1, e2 = q - p, r - p
-        c = np.einsum("ij,ij->i", e1, e2) / (np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1))
-        angles.append(np.degrees(np.arccos(np.clip(c, -1, 1))))
-    angles = np.concatenate(angles)
+    angles = mesh.triangle_angles().ravel()
     fig = _figure(figsize=(12, 4.4), dpi=dpi)
     a1, a2, a3 = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.1, 1.0, 0.6]})
     a1.triplot(v[:, 0], v[:, 1], t, lw=0.3, color="k")
