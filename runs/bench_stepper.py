@@ -39,10 +39,9 @@ def main():
         overrides = list(args.overrides) + [f"solver.coupling='{method}'", "output.figures=false",
                                             "output.vtu=false"]
         if args.end:
-            overrides.append(f"time.end={args.end}")
+            kept = [t for t in load_scene(args.scene).output.snapshot_times if t <= args.end]
+            overrides += [f"time.end={args.end}", f"output.snapshot_times={kept}"]
         scene = load_scene(args.scene, overrides)
-        scene = scene.replace(output={"snapshot_times": [t for t in scene.output.snapshot_times
-                                                         if t <= scene.time.end]})
         with tempfile.TemporaryDirectory() as tmp:
             sim = Simulation(scene, RunDirectory(tmp))
             t0 = time.perf_counter()
