@@ -33,7 +33,11 @@ def main():
     p.add_argument("--end", type=float, help="end time in s (default: the scene's)")
     p.add_argument("--methods", nargs="+", default=["gauss-seidel", "aitken", "anderson"])
     p.add_argument("--set", dest="overrides", action="append", default=[])
+    p.add_argument("-v", "--verbose", action="store_true", help="progress lines of each run")
     args = p.parse_args()
+    if args.verbose:
+        import logging
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     rows = []
     for method in args.methods:
         overrides = list(args.overrides) + [f"solver.coupling='{method}'", "output.figures=false",
