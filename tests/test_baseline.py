@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from fipy_rafts import kinetics
+from fipy_rafts.baseline.verification import time_series_errors
 from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, SpeciesBoundsError, homogeneous_J0,
                                  homogeneous_curve, run_monolithic)
 from fipy_rafts.baseline.manufactured import ManufacturedMechanics
@@ -74,18 +75,10 @@ def test_homogeneous_creep(coarse_mesh, viscosity, scheme, rate):
     samples = [0.4, 1.0, 2.0]
     ref = homogeneous_curve(sc, samples)["J0"]
     assert ref[-1] > 1.12                          # a real creep, far from J0 = 1
-    errors = []
     dts = [0.2, 0.1, 0.05]
-    for dt in dts:
-        s = MonolithicSolver(coarse_mesh, sc, time_scheme=scheme)
-        got = []
-        while s.t < samples[-1] - 1e-9:
-            assert s.step(dt).converged
-            if np.min(np.abs(s.t - np.array(samples))) < 1e-9:
-                J0 = s.cell_fields()["J0"]
-                assert np.ptp(J0) < 1e-12          # stays homogeneous
-                got.append(J0.mean())
-        errors.append(np.max(np.abs(np.array(got) - ref)))
+    errors, spread = time_series_errors(coarse_mesh, sc, scheme, dts, samples, ["J0"])
+    errors = errors[:, 0]
+    assert spread[0] < 1e-12                       # stays homogeneous
     orders = observed_rates(dts, errors)
     assert np.all(orders > rate - 0.2), (errors, orders)
     assert errors[-1] < (2e-3 if rate == 1.0 else 2e-4)
@@ -102,19 +95,8 @@ def test_well_mixed_species(coarse_mesh, scheme, rate):
     ref = homogeneous_curve(sc, samples)
     assert ref["xi"][-1] > 0.18 and ref["zeta"][-1] > 0.013   # the kinetics actually move
     dts = [10.0, 5.0, 2.5]
-    errors = []
-    for dt in dts:
-        s = MonolithicSolver(coarse_mesh, sc, time_scheme=scheme)
-        got = []
-        while s.t < samples[-1] - 1e-9:
-            assert s.step(dt).converged
-            if np.min(np.abs(s.t - np.array(samples))) < 1e-9:
-                c = s.cell_fields()
-                assert np.ptp(c["xi"]) < 1e-10 and np.ptp(c["J0"]) < 1e-10
-                got.append([c["xi"].mean(), c["zeta"].mean(), c["J0"].mean()])
-        got = np.array(got)
-        errors.append(np.max(np.abs(got - np.stack([ref["xi"], ref["zeta"], ref["J0"]], axis=1)), axis=0))
-    errors = np.array(errors)
+    errors, spread = time_series_errors(coarse_mesh, sc, scheme, dts, samples, ["xi", "zeta", "J0"])
+    assert spread[0] < 1e-10 and spread[2] < 1e-10   # stays homogeneous
     for k in range(3):
         orders = observed_rates(dts, errors[:, k])
         assert np.all(orders > rate - 0.2), (k, errors, orders)

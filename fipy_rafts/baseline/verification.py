@@ -45,9 +45,16 @@ def homogeneous_table(mesh):
               f"newton={info.iterations} residuals={['%.1e' % r for r in info.residuals]}")
 
 
-def _time_series_errors(mesh, sc, scheme, dts, samples, keys):
+def time_series_errors(mesh, sc, scheme, dts, samples, keys):
+    """Fixed-step runs of a homogeneous scene against :func:`homogeneous_curve`.
+
+    Returns (errors, spread): ``errors[i, k]`` is max over ``samples`` of |mean field k − reference|
+    at step ``dts[i]``; ``spread[k]`` is the largest max − min of field k over the cells seen at any
+    sample (a homogeneous state must stay homogeneous).
+    """
     ref = homogeneous_curve(sc, samples)
     errs = []
+    spread = np.zeros(len(keys))
     for dt in dts:
         s = MonolithicSolver(mesh, sc, time_scheme=scheme)
         got = []
@@ -56,9 +63,10 @@ def _time_series_errors(mesh, sc, scheme, dts, samples, keys):
             if np.min(np.abs(s.t - np.array(samples))) < 1e-9:
                 c = s.cell_fields()
                 got.append([c[k].mean() for k in keys])
+                spread = np.maximum(spread, [np.ptp(c[k]) for k in keys])
         got = np.array(got)
         errs.append(np.max(np.abs(got - np.stack([ref[k] for k in keys], axis=1)), axis=0))
-    return np.array(errs)
+    return np.array(errs), spread
 
 
 def creep_table(mesh):
@@ -68,7 +76,7 @@ def creep_table(mesh):
         sc = scene_from_dict({"ligand": {"kernel": "none", "pattern": "uniform"}, "time": {"adaptive": False},
                               "viscosity": visc, "parameters": {"decay_xi": 0.0, "decay_zeta": 0.0}})
         for scheme in ("bdf1", "bdf2"):
-            e = _time_series_errors(mesh, sc, scheme, dts, [0.4, 1.0, 2.0], ["J0"])[:, 0]
+            e = time_series_errors(mesh, sc, scheme, dts, [0.4, 1.0, 2.0], ["J0"])[0][:, 0]
             print(f"{visc['law']:16s} {scheme}: dt={dts} err={['%.2e' % x for x in e]} "
                   f"orders={['%.2f' % x for x in _orders(dts, e)]}")
 
@@ -80,7 +88,7 @@ def well_mixed_table(mesh):
                           "time": {"adaptive": False}})
     dts = [10.0, 5.0, 2.5]
     for scheme in ("bdf1", "bdf2"):
-        e = _time_series_errors(mesh, sc, scheme, dts, [100.0, 200.0], ["xi", "zeta", "J0"])
+        e, _ = time_series_errors(mesh, sc, scheme, dts, [100.0, 200.0], ["xi", "zeta", "J0"])
         for k, name in enumerate(("xi", "zeta", "J0")):
             print(f"{scheme} {name:5s}: dt={dts} err={['%.2e' % x for x in e[:, k]]} "
                   f"orders={['%.2f' % x for x in _orders(dts, e[:, k])]}")
