@@ -14,7 +14,12 @@ the new φ.  The residual is r = H(x) − x.
     Anderson mixing / IQN-ILS (Degroote et al. 2009; preCICE): with the
     differences ΔR = [r_{i+1} − r_i], ΔH = [H_{i+1} − H_i] of the last m sweeps,
     γ = argmin |r_k − ΔR γ|₂ (least squares), x ← H(x_k) − ΔH γ.
-    History is kept within one time step only.
+    History is kept within one time step (``anderson``), or, with
+    ``anderson-reuse``, the difference columns of the last 3 time steps
+    are kept as well (IQN-ILS with reuse, Degroote et al. 2010; preCICE's
+    ``reused-time-windows``): the interface Jacobian changes little from
+    one step to the next, so even the first sweep of a step is a secant
+    update.
 """
 from __future__ import annotations
 
@@ -60,14 +65,27 @@ class Aitken:
 class Anderson:
     name = "anderson"
 
-    def __init__(self, depth=6, first_relaxation=1.0):
+    def __init__(self, depth=6, first_relaxation=1.0, reuse=0):
         self.depth = depth
         self.first_relaxation = first_relaxation
-        self.reset()
-
-    def reset(self):
+        self.reuse = int(reuse)
+        self.previous = []      # difference columns (ΔR, ΔH) of the last `reuse` steps, newest first
         self.R = []
         self.H = []
+
+    def reset(self):
+        if self.reuse > 0 and len(self.R) > 1:
+            dR, dH = self._differences()
+            if self.previous and self.previous[0][0].shape[0] != dR.shape[0]:
+                self.previous = []
+            self.previous = ([(dR, dH)] + self.previous)[:self.reuse]
+        self.R = []
+        self.H = []
+
+    def _differences(self):
+        dR = np.column_stack([self.R[i + 1] - self.R[i] for i in range(len(self.R) - 1)])
+        dH = np.column_stack([self.H[i + 1] - self.H[i] for i in range(len(self.H) - 1)])
+        return dR, dH
 
     def update(self, x, hx):
         r = hx - x
@@ -76,13 +94,16 @@ class Anderson:
         if len(self.R) > self.depth + 1:
             self.R.pop(0)
             self.H.pop(0)
-        if len(self.R) == 1:
+        blocks = ([self._differences()] if len(self.R) > 1 else []) + list(self.previous)
+        if not blocks:
             return x + self.first_relaxation * r
-        dR = np.column_stack([self.R[i + 1] - self.R[i] for i in range(len(self.R) - 1)])
-        dH = np.column_stack([self.H[i + 1] - self.H[i] for i in range(len(self.H) - 1)])
+        dR = np.hstack([b[0] for b in blocks])
+        dH = np.hstack([b[1] for b in blocks])
         gamma, *_ = np.linalg.lstsq(dR, r, rcond=1e-12)
         return hx - dH @ gamma
 
 
 def make_accelerator(name: str):
+    if name == "anderson-reuse":
+        return Anderson(reuse=3)
     return {"gauss-seidel": GaussSeidel, "aitken": Aitken, "anderson": Anderson}[name]()
