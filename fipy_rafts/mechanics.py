@@ -788,7 +788,7 @@ class MechanicsSolver:
         timings["continuation_steps"] = steps
         return x, info, total, history
 
-    def solve(self, W, Kr, dt=None, u_old=None, u_guess=None) -> MechanicsResult:
+    def solve(self, W, Kr, dt=None, u_old=None, u_guess=None, continuation=None) -> MechanicsResult:
         """Solve for u; ``dt=None`` is elastic, else one backward-Euler step from ``u_old``.
 
         Parameters
@@ -797,6 +797,8 @@ class MechanicsSolver:
         dt : float or None
         u_old : MechanicsResult, Newton vector, (n_cells, 2) array, or None (rest state)
         u_guess : same kinds; default ``u_old``.
+        continuation : bool or None
+            Fall back to load continuation when direct Newton fails (None: the solver's setting).
         """
         t0 = time.perf_counter()
         g = self.geo
@@ -813,7 +815,7 @@ class MechanicsSolver:
         try:
             x, info, it, history = self._newton(x, *args)
         except MechanicsError as direct:
-            if not self.continuation or direct.fatal:
+            if not (self.continuation if continuation is None else continuation) or direct.fatal:
                 raise
             start = u_guess if u_guess is not None else u_old
             prev = (start.loads if isinstance(start, MechanicsResult) else None)

@@ -176,13 +176,18 @@ class TimeConfig:
     dt_max: float = _f(20.0, "time", "largest step", _positive)
     adaptive: bool = _f(True, "bool", "adapt the step to the error estimate")
     tolerance: float = _f(1e-3, "", "local error tolerance of the adaptive step", _positive)
+    error_norm: str = _f("max", "choice", "norm of the local error estimate over the cells: max, or the "
+                         "area-weighted root mean square", choices=("max", "rms"))
+    growth_limit: float = _f(0.5, "", "keep s_max*dt <= this, s_max the fastest linear growth rate of the "
+                             "cells still in the linear regime (resolves the onset of the spinodal burst; "
+                             "0 disables)", _nonneg)
 
 
 @dataclasses.dataclass(frozen=True)
 class SolverConfig:
     """[solver]: nonlinear and linear solvers."""
     coupling: str = _f("anderson", "choice", "staggered sweeps: plain Gauss-Seidel or accelerated",
-                       choices=("gauss-seidel", "aitken", "anderson"))
+                       choices=("gauss-seidel", "aitken", "anderson", "anderson-reuse"))
     coupling_tolerance: float = _f(1e-6, "", "relative coupled residual per step", _positive)
     fixed_stress: bool = _f(True, "bool", "fixed-stress split: species solves include the local mechanical "
                             "response w_i^2/(4G) implicitly (false: plain staggering)")

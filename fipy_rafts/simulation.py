@@ -150,7 +150,17 @@ class Simulation:
             viscosity_reference=self.law.reference, mechanics_mode=mode, coupling=sc.solver.coupling,
             coupling_tolerance=sc.solver.coupling_tolerance, max_sweeps=sc.solver.max_sweeps)
         T = sc.time
-        self.controller = StepController(T.tolerance, T.dt_min, T.dt_max, adaptive=T.adaptive)
+        self.controller = StepController(T.tolerance, T.dt_min, T.dt_max, adaptive=T.adaptive,
+                                         norm=T.error_norm, weights=np.tile(mesh.cell_areas, 3))
+        self.growth_limit = None
+        if T.adaptive and T.growth_limit > 0:
+            from .stability import GrowthRateLimit
+            self.growth_limit = GrowthRateLimit(P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
+                                                viscosity=self.law.reference if mode != "none" else 0.0,
+                                                factor=T.growth_limit)
+            log.info("growth-rate step limit: s_max dt <= %g in cells still in the linear regime",
+                     T.growth_limit)
+        self.limited_steps = 0
         self.dt = T.dt_initial
         self.dt_prev = None
         self.y_prev = None
@@ -263,9 +273,20 @@ class Simulation:
                 self.dt = ctl.next_dt(dt, err)
             self.last_info = info
             self.last_err = err
+            self._apply_growth_limit()
             break
         self._check_ranges()
         return info
+
+    def _apply_growth_limit(self):
+        """Clamp the next step to c/s_max (:class:`stability.GrowthRateLimit`)."""
+        if self.growth_limit is None:
+            return
+        f = self.stepper.species_fields()
+        limit = self.growth_limit.dt_limit(f["xi"], f["zeta"], self.species.gradient_norm())
+        if limit < self.dt:
+            self.dt = max(limit, self.scene.time.dt_min)
+            self.limited_steps += 1
 
     def _check_ranges(self):
         lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
@@ -328,9 +349,10 @@ class Simulation:
         now = time.perf_counter()
         if now - self._last_log >= self.scene.output.log_interval or self.done:
             r = self.last_row
-            log.info("t = %.6g s (%5.1f%%)  dt = %.3g s  steps %d (+%d rejected)  sweeps %s  max xi %.3f  "
-                     "max phi %.3f  wall %.1f s", self.t, 100 * self.t / self.scene.time.end, r["dt"],
-                     self.accepted, self.rejected, r["sweeps"], r["xi_max"], r["phi_max"], now - self.t_wall0)
+            log.info("t = %.6g s (%5.1f%%)  dt = %.3g s  steps %d (+%d rejected, %d growth-limited)  sweeps %s  "
+                     "max xi %.3f  max phi %.3f  wall %.1f s", self.t, 100 * self.t / self.scene.time.end, r["dt"],
+                     self.accepted, self.rejected, self.limited_steps, r["sweeps"], r["xi_max"], r["phi_max"],
+                     now - self.t_wall0)
             self._last_log = now
         self.timing["write"] += time.perf_counter() - t0
 
@@ -358,7 +380,7 @@ class Simulation:
     def finish(self) -> dict:
         wall = time.perf_counter() - self.t_wall0
         summary = {"model": self.scene.scene.model, "cells": self.mesh.n_cells, "steps": self.accepted,
-                   "rejected": self.rejected,
+                   "rejected": self.rejected, "growth_limited_steps": self.limited_steps,
                    "sweeps_per_step": self.sweeps_total / max(self.accepted, 1), "wall_time_s": wall}
         summary.update({f"time_{k}_s": v for k, v in self.timing.items()})
         if self.run is not None:

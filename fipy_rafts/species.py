@@ -693,6 +693,10 @@ class SpeciesSolver:
         return remodelling_jacobian(np.asarray(self.xi.value), np.asarray(self.zeta.value),
                                     self.physics.density_ratio, *self.kr_reference)
 
+    def gradient_norm(self) -> np.ndarray:
+        """|∇ξ| at the cells (FiPy's cell gradient, first order; current iterate), 1/µm."""
+        return np.asarray(self.xi.grad.mag)
+
     def thickening_source(self) -> np.ndarray:
         """W = Σ_i w_i (n_i − n_i⁰) at the cells (for the mechanics)."""
         w_xi, w_zeta = self.couplings

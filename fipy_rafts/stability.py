@@ -39,7 +39,7 @@ from .viscosity import make_law
 from .wellmixed import homogeneous_stretch
 
 __all__ = ["growth_matrix", "growth_rate", "fastest_mode", "analyze_scene", "format_report",
-           "MIN_CELLS_PER_WAVELENGTH"]
+           "MIN_CELLS_PER_WAVELENGTH", "GrowthRateLimit", "LINEAR_GRADIENT_LIMIT"]
 
 #: cells per fastest wavelength below which the analysis warns
 MIN_CELLS_PER_WAVELENGTH = 8.0
@@ -222,3 +222,82 @@ def format_report(r: dict) -> str:
     for w in r["warnings"]:
         out.append(f"WARNING: {w}")
     return "\n".join(out)
+
+
+#: a cell counts as "still linear" while |∇ξ| is below this (1/µm); a saturated raft interface has
+#: |∇ξ| ≈ Δξ/width ≈ 3–6 /µm, a growing mode of amplitude a at k* ≈ 5 /µm has |∇ξ| ≈ a k*
+LINEAR_GRADIENT_LIMIT = 1.0
+
+
+class GrowthRateLimit:
+    r"""The step limit Δt ≤ c / s_max that resolves the growth of unstable modes.
+
+    An implicit step damps (backward Euler, fixed-stress coupling) or caps (convex splitting:
+    growth per step ≤ f_e″/(f_c″ + γk²)) the growth of a mode with s Δt ≫ 1, so a step chosen by
+    the local-error estimate alone — which cannot see a mode of amplitude 1e-6 — steps over the
+    onset of the spinodal burst and delays it arbitrarily.  This limit keeps s_max Δt ≤ c where
+    s_max is the fastest growth rate (:func:`fastest_mode`, with the Kelvin–Voigt self-consistency)
+    of the uniform states (ξ_c, ζ_c) of the cells that are still in the linear regime:
+    s(ξ_c, ζ_c) > 0 and |∇ξ|_c < :data:`LINEAR_GRADIENT_LIMIT`.  Saturated rafts (cells outside the
+    spinodal, or on an interface) do not limit the step, so the step grows again once the pattern
+    has formed.
+
+    s_max(ξ, ζ) is tabulated lazily on a grid (Δξ = Δζ = ``spacing``), so a step costs a table
+    look-up.  The uniform-state rate is the right one here because at these mobilities ξ stays
+    nearly uniform until the burst (the ligand spots modulate it by ~2 %, measured at t = 290 s in
+    the reference scene); measured on the reference scene, large backward-Euler steps without this
+    limit delayed the burst from the spinodal entry (ξ ≈ 0.175, t ≈ 180 s) to t ≈ 293 s
+    (Anderson) or > 310 s (Gauss–Seidel).
+
+    Parameters
+    ----------
+    physics : Physics
+    xi0, zeta0 : float
+        The reference fractions (K_r = 1, W = 0).
+    viscosity : float
+        η (MPa·s) of the self-consistency G → G + η s.
+    factor : float
+        c; 0 disables the limit.
+    """
+
+    def __init__(self, physics, *, xi0, zeta0, viscosity=0.0, factor=0.5, spacing=0.01):
+        self.physics = physics
+        self.xi0, self.zeta0 = float(xi0), float(zeta0)
+        self.viscosity = float(viscosity)
+        self.factor = float(factor)
+        self.spacing = float(spacing)
+        self._table = {}
+        self._k = np.logspace(-1, 2, 241)
+
+    def _node_rate(self, i, j) -> float:
+        key = (int(i), int(j))
+        if key not in self._table:
+            s = growth_rate(self.physics, key[0] * self.spacing, key[1] * self.spacing, self._k,
+                            xi0=self.xi0, zeta0=self.zeta0, viscosity=self.viscosity)
+            self._table[key] = float(np.max(s))
+        return self._table[key]
+
+    def max_rate(self, xi, zeta, gradient_norm) -> float:
+        """Largest s_max over the cells still in the linear regime (0 if none).
+
+        Linear interpolation in ξ between table nodes (s is convex near the spinodal edge, so this
+        errs on the safe side), nearest node in ζ.
+        """
+        linear = np.asarray(gradient_norm) < LINEAR_GRADIENT_LIMIT
+        if not np.any(linear):
+            return 0.0
+        x = np.asarray(xi, dtype=float)[linear] / self.spacing
+        i = np.floor(x).astype(int)
+        j = np.rint(np.asarray(zeta, dtype=float)[linear] / self.spacing).astype(int)
+        keys, inverse = np.unique(np.stack([i, j], axis=1), axis=0, return_inverse=True)
+        lo = np.array([self._node_rate(a, b) for a, b in keys])[inverse.ravel()]
+        hi = np.array([self._node_rate(a + 1, b) for a, b in keys])[inverse.ravel()]
+        frac = x - i
+        return max(0.0, float(np.max((1.0 - frac) * lo + frac * hi)))
+
+    def dt_limit(self, xi, zeta, gradient_norm) -> float:
+        """c / s_max (inf when disabled or nothing grows)."""
+        if self.factor <= 0:
+            return np.inf
+        s = self.max_rate(xi, zeta, gradient_norm)
+        return self.factor / s if s > 0 else np.inf

@@ -10,15 +10,20 @@ until both block changes, measured in the max norm,
 
     |φ_k+1 − φ_k|∞ ≤ tol   and   |n_k+1 − n_k|∞ ≤ tol          (tol = solver.coupling_tolerance)
 
-A step whose sweeps do not converge within ``solver.max_sweeps``, whose
+A step whose sweeps do not converge within ``solver.max_sweeps`` (or stall:
+no halving of the φ residual in :data:`STALL_SWEEPS` sweeps), whose
 mechanics fails, or that produces a non-finite value is retried with Δt/4.
 
 Adaptive steps (:class:`StepController`): the local error of backward Euler
 is estimated from the linear predictor y_p = y_n + Δt (y_n − y_n−1)/Δt_prev,
 
-    LTE ≈ Δt/(Δt + Δt_prev) · (y_n+1 − y_p),     err = |LTE|∞ / tol
+    LTE ≈ Δt/(Δt + Δt_prev) · (y_n+1 − y_p),     err = ‖LTE‖ / tol
 
-over y = (ξ, ζ, φ) at the cells (absolute: the fields are O(1)).  The first
+over y = (ξ, ζ, φ) at the cells (absolute: the fields are O(1)), in the
+max norm or (``time.error_norm = "rms"``) the area-weighted root mean
+square ‖e‖ = (Σ_c A_c e_c² / Σ_c A_c)^(1/2) over the three fields (the
+norm of Hairer–Wanner's step control: the max norm makes the moving raft
+interfaces, a few cells, set the step of the whole membrane).  The first
 step, with no history, uses the constant predictor (conservative).  Steps
 with err > 1 are rejected; the next step is Δt · clip(0.9 err^(−1/2), 0.2, 2),
 bounded by [dt_min, dt_max].  Reaching dt_min stops the run.
@@ -44,6 +49,13 @@ from .coupling import make_accelerator
 log = logging.getLogger(__name__)
 
 __all__ = ["StepFailure", "StepController", "StaggeredStepper", "StepInfo"]
+
+#: norms of the local error estimate: "max" over cells, or "rms" (area-weighted root mean square)
+ERROR_NORMS = ("max", "rms")
+
+#: a step whose φ residual has not halved over this many sweeps (against the best of the
+#: previous as many) is abandoned early and retried smaller
+STALL_SWEEPS = 4
 
 #: η/(4G) below this fraction of Δt makes "auto" mechanics quasi-static for the step
 QUASI_STATIC_RATIO = 1e-4
@@ -71,12 +83,17 @@ class StepInfo:
 class StepController:
     """Backward-Euler error estimate and step-size choice (see module docstring)."""
 
-    def __init__(self, tolerance, dt_min, dt_max, adaptive=True, safety=0.9, grow=2.0, shrink=0.2):
+    def __init__(self, tolerance, dt_min, dt_max, adaptive=True, safety=0.9, grow=2.0, shrink=0.2,
+                 norm="max", weights=None):
+        if norm not in ERROR_NORMS:
+            raise ValueError(f"norm: {norm!r} is not one of {', '.join(ERROR_NORMS)}")
         self.tolerance = tolerance
         self.dt_min = dt_min
         self.dt_max = dt_max
         self.adaptive = adaptive
         self.safety, self.grow, self.shrink = safety, grow, shrink
+        self.norm = norm
+        self.weights = None if weights is None else np.asarray(weights, dtype=float) / np.sum(weights)
 
     def error(self, y_new, y_n, y_prev, dt, dt_prev) -> float:
         if y_prev is None or dt_prev is None:
@@ -84,7 +101,10 @@ class StepController:
         else:
             pred = y_n + dt * (y_n - y_prev) / dt_prev
             lte = dt / (dt + dt_prev) * (y_new - pred)
-        return float(np.max(np.abs(lte))) / self.tolerance
+        if self.norm == "max":
+            return float(np.max(np.abs(lte))) / self.tolerance
+        w = self.weights if self.weights is not None else np.full(lte.shape, 1.0 / lte.size)
+        return float(np.sqrt(w @ lte ** 2)) / self.tolerance
 
     def next_dt(self, dt, err) -> float:
         if not self.adaptive:
@@ -182,7 +202,7 @@ class StaggeredStepper:
                     result = self.mechanics.solve(W, Kr, dt=dt if mode == "viscous" else None,
                                                   u_old=self.mech if self.mech is not None and
                                                   hasattr(self.mech, "state") else self.mech_state,
-                                                  u_guess=u_guess)
+                                                  u_guess=u_guess, continuation=sweep == 1)
                 except MechanicsError as exc:
                     raise StepFailure(f"mechanics failed at sweep {sweep} (dt = {dt:.3g} s): {exc}",
                                       "mechanics", residuals) from None
@@ -197,6 +217,11 @@ class StaggeredStepper:
             if r_phi <= self.tol and (r_n <= self.tol or r_phi <= 1e-3 * self.tol):
                 self._trial = (n_now, phi_h, result.u if result is not None else self.u, result)
                 return StepInfo(dt, sweep, residuals, mech_iters, mode, True)
+            recent = [r for r, _ in residuals[-2 * STALL_SWEEPS:]]
+            if sweep >= 2 * STALL_SWEEPS and min(recent[STALL_SWEEPS:]) > 0.5 * min(recent[:STALL_SWEEPS]):
+                hist = ", ".join(f"{a:.2e}" for a, _ in residuals)
+                raise StepFailure(f"coupled sweeps stalled (no halving of the phi residual in {STALL_SWEEPS} "
+                                  f"sweeps, dt = {dt:.3g} s); phi residual history: {hist}", "coupling", residuals)
             phi_x = self.accelerator.update(phi_x, phi_h)
         hist = ", ".join(f"{a:.2e}" for a, _ in residuals)
         raise StepFailure(f"coupled sweeps did not converge in {self.max_sweeps} sweeps (dt = {dt:.3g} s); "
