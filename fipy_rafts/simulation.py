@@ -157,7 +157,7 @@ class Simulation:
             from .stability import GrowthRateLimit
             self.growth_limit = GrowthRateLimit(P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
                                                 viscosity=self.law.reference if mode != "none" else 0.0,
-                                                factor=T.growth_limit)
+                                                factor=T.growth_limit, centers=mesh.cell_centers)
             log.info("growth-rate step limit: s_max dt <= %g in cells still in the linear regime",
                      T.growth_limit)
         self.limited_steps = 0

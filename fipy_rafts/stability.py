@@ -237,10 +237,10 @@ class GrowthRateLimit:
     the local-error estimate alone — which cannot see a mode of amplitude 1e-6 — steps over the
     onset of the spinodal burst and delays it arbitrarily.  This limit keeps s_max Δt ≤ c where
     s_max is the fastest growth rate (:func:`fastest_mode`, with the Kelvin–Voigt self-consistency)
-    of the uniform states (ξ_c, ζ_c) of the cells that are still in the linear regime:
-    s(ξ_c, ζ_c) > 0 and |∇ξ|_c < :data:`LINEAR_GRADIENT_LIMIT`.  Saturated rafts (cells outside the
-    spinodal, or on an interface) do not limit the step, so the step grows again once the pattern
-    has formed.
+    of the uniform states (ξ_c, ζ_c) of the cells that are still in the linear regime
+    (:meth:`linear_cells`: small |∇ξ| and no raft interface within a fastest wavelength).
+    Saturated rafts and the membrane between them do not limit the step, so the step grows again
+    once the pattern has formed.
 
     s_max(ξ, ζ) is tabulated lazily on a grid (Δξ = Δζ = ``spacing``), so a step costs a table
     look-up.  The uniform-state rate is the right one here because at these mobilities ξ stays
@@ -258,9 +258,11 @@ class GrowthRateLimit:
         η (MPa·s) of the self-consistency G → G + η s.
     factor : float
         c; 0 disables the limit.
+    centers : (n_cells, 2) array or None
+        Cell centres (µm), for the distance to the nearest raft interface.
     """
 
-    def __init__(self, physics, *, xi0, zeta0, viscosity=0.0, factor=0.5, spacing=0.01):
+    def __init__(self, physics, *, xi0, zeta0, viscosity=0.0, factor=0.5, spacing=0.01, centers=None):
         self.physics = physics
         self.xi0, self.zeta0 = float(xi0), float(zeta0)
         self.viscosity = float(viscosity)
@@ -268,30 +270,50 @@ class GrowthRateLimit:
         self.spacing = float(spacing)
         self._table = {}
         self._k = np.logspace(-1, 2, 241)
+        self._centers = None if centers is None else np.asarray(centers, dtype=float)
 
-    def _node_rate(self, i, j) -> float:
+    def _node(self, i, j):
+        """(s_max, fastest wavelength) at the table node (i, j)."""
         key = (int(i), int(j))
         if key not in self._table:
             s = growth_rate(self.physics, key[0] * self.spacing, key[1] * self.spacing, self._k,
                             xi0=self.xi0, zeta0=self.zeta0, viscosity=self.viscosity)
-            self._table[key] = float(np.max(s))
+            m = int(np.argmax(s))
+            self._table[key] = (float(s[m]), 2 * math.pi / self._k[m])
         return self._table[key]
 
+    def linear_cells(self, xi, gradient_norm):
+        """Mask of the cells in the linear regime: |∇ξ| below :data:`LINEAR_GRADIENT_LIMIT` and, when
+        cell centres were given, farther than one fastest wavelength (at that cell's ξ) from any cell
+        above it (the composition between rafts is set by the rafts, not by a uniform-state
+        instability)."""
+        steep = np.asarray(gradient_norm) >= LINEAR_GRADIENT_LIMIT
+        linear = ~steep
+        if self._centers is None or not np.any(steep) or not np.any(linear):
+            return linear
+        from scipy.spatial import cKDTree
+        distance, _ = cKDTree(self._centers[steep]).query(self._centers[linear])
+        wavelength = np.array([self._node(round(float(x) / self.spacing), 0)[1]
+                               for x in np.asarray(xi, dtype=float)[linear]])
+        out = np.zeros_like(linear)
+        out[np.flatnonzero(linear)] = distance > wavelength
+        return out
+
     def max_rate(self, xi, zeta, gradient_norm) -> float:
-        """Largest s_max over the cells still in the linear regime (0 if none).
+        """Largest s_max over the cells in the linear regime (0 if none).
 
         Linear interpolation in ξ between table nodes (s is convex near the spinodal edge, so this
         errs on the safe side), nearest node in ζ.
         """
-        linear = np.asarray(gradient_norm) < LINEAR_GRADIENT_LIMIT
+        linear = self.linear_cells(xi, gradient_norm)
         if not np.any(linear):
             return 0.0
         x = np.asarray(xi, dtype=float)[linear] / self.spacing
         i = np.floor(x).astype(int)
         j = np.rint(np.asarray(zeta, dtype=float)[linear] / self.spacing).astype(int)
         keys, inverse = np.unique(np.stack([i, j], axis=1), axis=0, return_inverse=True)
-        lo = np.array([self._node_rate(a, b) for a, b in keys])[inverse.ravel()]
-        hi = np.array([self._node_rate(a + 1, b) for a, b in keys])[inverse.ravel()]
+        lo = np.array([self._node(a, b)[0] for a, b in keys])[inverse.ravel()]
+        hi = np.array([self._node(a + 1, b)[0] for a, b in keys])[inverse.ravel()]
         frac = x - i
         return max(0.0, float(np.max((1.0 - frac) * lo + frac * hi)))
 

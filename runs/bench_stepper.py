@@ -31,7 +31,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("scene", nargs="?", default=str(Path(__file__).with_name("reference.toml")))
     p.add_argument("--end", type=float, help="end time in s (default: the scene's)")
-    p.add_argument("--methods", nargs="+", default=["gauss-seidel", "aitken", "anderson"])
+    p.add_argument("--methods", nargs="+", default=["gauss-seidel", "aitken", "anderson", "anderson-reuse"])
     p.add_argument("--set", dest="overrides", action="append", default=[])
     p.add_argument("-v", "--verbose", action="store_true", help="progress lines of each run")
     args = p.parse_args()
@@ -63,16 +63,18 @@ def main():
             wall = time.perf_counter() - t0
         tm = sim.timing
         st = sim.stepper.timing if sim.stepper else {"species": 0.0, "mechanics": 0.0}
-        rows.append((method, sim.mesh.n_cells, wall, sim.accepted, sim.rejected,
+        rows.append((method, sim.mesh.n_cells, wall, sim.accepted, sim.rejected, sim.limited_steps,
                      sim.sweeps_total / max(sim.accepted, 1), 100 * st["species"] / wall,
                      100 * st["mechanics"] / wall, 100 * tm["observe"] / wall, 100 * tm["write"] / wall,
                      summary.get("activation_time", float("nan")), summary.get("max_phi", float("nan")), status))
     print(f"\nscene {args.scene}, end {scene.time.end:g} s")
-    print(f"{'coupling':14s} {'cells':>6s} {'wall[s]':>8s} {'steps':>6s} {'rej':>5s} {'sweeps/step':>11s} "
-          f"{'spec%':>6s} {'mech%':>6s} {'obs%':>5s} {'out%':>5s} {'t_act[s]':>9s} {'max phi':>8s}  status")
+    print(f"{'coupling':14s} {'cells':>6s} {'wall[s]':>8s} {'steps':>6s} {'rej':>5s} {'limited':>7s} "
+          f"{'sweeps/step':>11s} {'spec%':>6s} {'mech%':>6s} {'obs%':>5s} {'out%':>5s} {'t_act[s]':>9s} "
+          f"{'max phi':>8s}  status")
     for r in rows:
-        print(f"{r[0]:14s} {r[1]:6d} {r[2]:8.1f} {r[3]:6d} {r[4]:5d} {r[5]:11.2f} {r[6]:6.1f} {r[7]:6.1f} "
-              f"{r[8]:5.1f} {r[9]:5.1f} {r[10]:9.1f} {r[11]:8.3f}  {r[12]}")
+        print(f"{r[0]:14s} {r[1]:6d} {r[2]:8.1f} {r[3]:6d} {r[4]:5d} {r[5]:7d} {r[6]:11.2f} {r[7]:6.1f} "
+              f"{r[8]:6.1f} {r[9]:5.1f} {r[10]:5.1f} {r[11]:9.1f} {r[12]:8.3f}  {r[13]}")
+    print("limited: steps cut by the growth-rate limit (time.growth_limit); spec/mech/obs/out: share of wall time")
 
 
 if __name__ == "__main__":

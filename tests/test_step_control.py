@@ -94,3 +94,26 @@ def test_a_stalled_coupling_is_abandoned_early():
     with pytest.raises(StepFailure, match="stalled") as exc:
         stepper.solve_step(1.0)
     assert len(exc.value.history) == 2 * STALL_SWEEPS
+
+
+def test_growth_limit_ignores_the_membrane_between_formed_rafts():
+    # a line of cells: a steep raft edge at x = 0; cells within one fastest wavelength of it (about
+    # 2.7 um at xi = 0.2) are part of the formed pattern, cells farther away are still uniform
+    P = Physics()
+    x = np.linspace(0.0, 10.0, 101)
+    centers = np.stack([x, np.zeros_like(x)], axis=1)
+    xi = np.full(x.size, 0.2)
+    grad = np.zeros(x.size)
+    grad[0] = 5.0
+    lim = GrowthRateLimit(P, xi0=0.1, zeta0=0.01, centers=centers)
+    linear = lim.linear_cells(xi, grad)
+    wavelength = 2 * np.pi / fastest_mode(P, 0.2, 0.0, xi0=0.1, zeta0=0.01)[0]
+    assert not linear[0]
+    near, far = x < 0.9 * wavelength, x > 1.1 * wavelength
+    assert not linear[near].any() and linear[far].all()
+    # the far cells still limit the step; with the edge at the middle of a 2-um line nothing does
+    assert np.isfinite(lim.dt_limit(xi, np.zeros(x.size), grad))
+    short = GrowthRateLimit(P, xi0=0.1, zeta0=0.01, centers=centers[:21])
+    g = np.zeros(21)
+    g[10] = 5.0
+    assert short.dt_limit(xi[:21], np.zeros(21), g) == np.inf
