@@ -27,18 +27,40 @@ Discretisation
   ``[dt_min, dt_max]``; a failed Newton halves the step.
 
 Scene keys: ``[parameters]``, ``[viscosity]`` (any registered law: the Jacobian uses its
-``value`` and ``derivative``), ``[ligand]`` (the pattern is evaluated and normalised to mean 1 at
-the element quadrature points; a ``file`` pattern, given at the cells, is taken piecewise
-constant), ``[initial]``, ``[time]`` (all keys), ``[solver]`` ``newton_tolerance``,
-``newton_max_iterations``, ``species_min``/``species_max`` (a run stops with
-:class:`SpeciesBoundsError`).  Staggered-only keys (``coupling*``, ``max_sweeps``,
-``linear_solver``, ``mechanics``) are ignored: the viscous term is always kept, implicitly, and the
-linear solves are always direct (:mod:`fipy_rafts.baseline.linear`).
+``value`` and ``derivative``), ``[ligand]``, ``[initial]``, ``[time]`` (all keys), ``[solver]``
+``newton_tolerance``, ``newton_max_iterations``, ``species_min``/``species_max`` (a run stops with
+:class:`SpeciesBoundsError`).  Staggered-only keys (``coupling*``, ``fixed_stress``,
+``max_sweeps``, ``linear_solver``, ``mechanics``) are ignored: they choose how the staggered solver
+iterates to the same backward-Euler step, not the model.  The viscous term is always kept,
+implicitly (the staggered ``mechanics = "auto"`` drops it when η/(4G) < 10⁻⁴ Δt, a change of the
+step's solution of that relative order); the linear solves are always direct
+(:mod:`fipy_rafts.baseline.linear`).
 
-Initial state: u = 0, ξ = ξ⁰ (+ uniform noise in [−a, a] at the nodes, ``initial.noise``,
-numpy PCG64 with ``initial.noise_seed``: the nodes are not the FiPy cells, so a noisy run is not
-the staggered solver's realisation), ζ = ζ⁰, μ_i = f′(n_i) (μ has no time derivative: the first
-Newton solve makes it consistent).
+Same problem as the staggered solver
+------------------------------------
+The two solvers differ only by their discretisations; the data they take from the scene are
+made identical where a choice exists:
+
+* Ligand pattern ι(x): the same pattern function (:mod:`fipy_rafts.ligand`, same seeded spot
+  centres), evaluated at the quadrature points, divided by the **staggered solver's
+  normalisation constant** (its area-weighted mean over the FiPy cell centres of this mesh).  On
+  a given mesh both solvers therefore apply the same α(x, t) = k_b (Q_L/Q) g(t) ι(x)/c_h, with
+  c_h the midpoint-rule approximation, O(h²), of the continuous mean; normalising at the
+  quadrature points instead would give a different constant and a different total source
+  on the same mesh.  A ``file`` pattern, given at the cells, is taken piecewise constant.
+* Initial noise (``initial.noise`` a, seed ``initial.noise_seed``): the staggered solver's
+  realisation, ξ⁰ + a(2U − 1) per FiPy cell from the same PCG64 stream
+  (:func:`initial_cell_xi`), moved to the nodes by the lumped L2 projection
+  (:meth:`MonolithicSolver.cells_to_nodes`, conserving ∫ξ).  Cell-wise white noise has no
+  continuous limit, so a noisy scene converges to nothing under refinement: compare solvers on
+  scenes without noise (tests/test_compare.py).
+
+Initial state: u = 0, ξ = ξ⁰ (+ the noise above), ζ = ζ⁰, μ_i = f′(n_i) (μ has no time
+derivative: the first Newton solve makes it consistent).
+
+Timing: ``timing`` accumulates wall seconds of ``assembly`` (residuals and Jacobians),
+``linear`` (factorisations and solves) and ``other`` (the rest of :meth:`step`: history,
+line-search bookkeeping, error estimates).
 """
 from __future__ import annotations
 
@@ -62,6 +84,13 @@ log = logging.getLogger(__name__)
 __all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun", "SpeciesBoundsError"]
 
 
+def initial_cell_xi(initial, n_cells):
+    """ξ⁰ plus the staggered solver's seeded cell noise: the same PCG64 stream, the same draws
+    (``ξ⁰ + a (2 U[0,1) − 1)`` per FiPy cell, as in :meth:`fipy_rafts.simulation.Simulation.initialise`)."""
+    rng = np.random.Generator(np.random.PCG64(initial.noise_seed))
+    return initial.xi + initial.noise * (2.0 * rng.random(n_cells) - 1.0)
+
+
 class SpeciesBoundsError(RuntimeError):
     """A species left the scene's [solver.species_min, solver.species_max] (the run stops)."""
 
@@ -72,7 +101,8 @@ class StepInfo:
 
     ``residuals`` is the scaled residual merit at every Newton iterate (the last entry at the
     accepted state), ``raw_residuals`` the plain 2-norm of the residual vector, ``updates`` the
-    scaled update norms, ``damping`` the line-search factors."""
+    scaled update norms, ``damping`` the line-search factors; ``seconds`` the step's wall time, of
+    which ``linear_seconds`` in factorisations/solves and ``assembly_seconds`` in assembly."""
     t: float
     dt: float
     converged: bool
@@ -84,6 +114,7 @@ class StepInfo:
     multipliers: np.ndarray
     seconds: float
     linear_seconds: float
+    assembly_seconds: float = 0.0
     error_estimate: float | None = None
     message: str = ""
 
@@ -168,21 +199,35 @@ class MonolithicSolver:
         self._body = None if body_force is None else np.asarray(body_force(self.elem.X), float)
         self._rim_extra = None if rim_traction is None else np.asarray(rim_traction(self.rim.X, self.rim.N), float)
         self._build_ligand()
+        self.assembly_seconds = 0.0
+        #: wall seconds of :meth:`step` by part (module docstring, "Timing")
+        self.timing = {"assembly": 0.0, "linear": 0.0, "other": 0.0}
         self.reset()
 
     # ------------------------------------------------------------------ setup
     def _build_ligand(self):
+        """ι at the element quadrature points, normalised like the staggered solver's.
+
+        The staggered solver scales the pattern function to mean 1 at the FiPy cell centres
+        (area-weighted, :func:`fipy_rafts.ligand.make_ligand`).  Here the same function is
+        evaluated at the quadrature points and divided by that same constant: the pattern is
+        evaluated on the cell centres (weights = cell areas) and the quadrature points (weight 0)
+        in one call, so the mean is taken over the cells only.  A ``file`` pattern, given at the
+        cells, is taken piecewise constant.
+        """
         sc = self.scene
         cfg = sc.ligand
-        shape = sc.mesh.shape
+        cells, areas = np.asarray(self.mesh.cell_centers, float), np.asarray(self.mesh.cell_areas, float)
         if cfg.pattern == "file":
-            src = make_ligand(cfg, sc.parameters, points=self.mesh.cell_centers, weights=self.mesh.cell_areas,
-                              domain_radius=sc.mesh.radius, shape=shape)
+            src = make_ligand(cfg, sc.parameters, points=cells, weights=areas, domain_radius=sc.mesh.radius,
+                              shape=sc.mesh.shape)
             self._pattern = np.repeat(src.pattern[:, None], self.elem.dx.shape[1], axis=1)
         else:
-            src = make_ligand(cfg, sc.parameters, points=self.elem.X.reshape(-1, 2),
-                              weights=self.elem.dx.ravel(), domain_radius=sc.mesh.radius, shape=shape)
-            self._pattern = src.pattern.reshape(self.elem.dx.shape)
+            quad = self.elem.X.reshape(-1, 2)
+            src = make_ligand(cfg, sc.parameters, points=np.concatenate([cells, quad]),
+                              weights=np.concatenate([areas, np.zeros(len(quad))]),
+                              domain_radius=sc.mesh.radius, shape=sc.mesh.shape)
+            self._pattern = src.pattern[len(cells):].reshape(self.elem.dx.shape)
         self.ligand = src
 
     def alpha(self, t):
@@ -234,12 +279,20 @@ class MonolithicSolver:
         U = np.zeros((self.n_nodes, N_FIELDS))
         U[:, XI] = ini.xi
         if ini.noise > 0:
-            rng = np.random.Generator(np.random.PCG64(ini.noise_seed))
-            U[:, XI] += rng.uniform(-ini.noise, ini.noise, self.n_nodes)
+            U[:, XI] = self.cells_to_nodes(initial_cell_xi(ini, self.mesh.n_cells))
         U[:, ZETA] = ini.zeta
         U[:, MU_XI] = kinetics.double_well_derivative(U[:, XI], self.prm.epsilon)
         U[:, MU_ZETA] = kinetics.double_well_derivative(U[:, ZETA], self.prm.epsilon)
         return U, np.zeros(3)
+
+    def cells_to_nodes(self, values):
+        """Lumped L2 projection of piecewise-constant cell (triangle) values onto P1: each node
+        gets the area-weighted mean of its triangles.  Conserves the integral exactly."""
+        tri = np.asarray(self.mesh.triangles)
+        areas = np.repeat(np.asarray(self.mesh.cell_areas, float), 3)
+        num = np.bincount(tri.ravel(), weights=areas * np.repeat(np.asarray(values, float), 3),
+                          minlength=self.n_nodes)
+        return num / np.bincount(tri.ravel(), weights=areas, minlength=self.n_nodes)
 
     def reset(self, t=0.0):
         self.U, self.lam = self.initial_state()
@@ -287,6 +340,13 @@ class MonolithicSolver:
 
     def assemble(self, U, lam, a0, hist, alpha, want_jacobian=True):
         """Residual vector (size n_field_dofs + 3) and, optionally, the CSC Jacobian."""
+        t0 = _time.perf_counter()
+        try:
+            return self._assemble(U, lam, a0, hist, alpha, want_jacobian)
+        finally:
+            self.assembly_seconds += _time.perf_counter() - t0
+
+    def _assemble(self, U, lam, a0, hist, alpha, want_jacobian):
         R = np.zeros(self.size)
         data = self.pattern.new_data() if want_jacobian else None
         e = self.elem
@@ -437,7 +497,7 @@ class MonolithicSolver:
         if t is not None and abs(t - self.t) > 1e-12 * max(1.0, abs(self.t)):
             raise ValueError(f"step(t={t}): the solver is at t = {self.t}")
         t0 = _time.perf_counter()
-        lin0 = self.linear.seconds
+        lin0, asm0 = self.linear.seconds, self.assembly_seconds
         coeffs = self._bdf(dt)
         hist = self._history(coeffs)
         t_new = self.t + dt
@@ -446,7 +506,8 @@ class MonolithicSolver:
         info = StepInfo(t=t_new, dt=dt, converged=ok, iterations=len(rec["updates"]), residuals=rec["residuals"],
                         raw_residuals=rec["raw"], updates=rec["updates"], damping=rec["damping"],
                         multipliers=lam, seconds=_time.perf_counter() - t0,
-                        linear_seconds=self.linear.seconds - lin0)
+                        linear_seconds=self.linear.seconds - lin0,
+                        assembly_seconds=self.assembly_seconds - asm0)
         if ok:
             info.error_estimate = self._error_estimate(U, dt)
             self.U_prev, self.U, self.lam = self.U, U, lam
@@ -456,6 +517,10 @@ class MonolithicSolver:
             info.message = "Newton did not converge"
         log.debug("t=%.6g dt=%.3g newton=%d conv=%s res=%s", t_new, dt, info.iterations, ok,
                   ["%.1e" % r for r in rec["residuals"]])
+        info.seconds = _time.perf_counter() - t0
+        self.timing["assembly"] += info.assembly_seconds
+        self.timing["linear"] += info.linear_seconds
+        self.timing["other"] += info.seconds - info.assembly_seconds - info.linear_seconds
         return info
 
     def _error_estimate(self, U_new, dt):
