@@ -1,0 +1,69 @@
+"""Benchmark: ``compare`` (staggered FiPy vs monolithic FE) on a scene over a resolution ladder.
+
+Runs both solvers in this process over the ladder (cell-size factor : time-tolerance factor, as
+``fipy-rafts compare``), takes the finest run of the reference solver as the reference, and prints
+the compare table (wall time, steps, nonlinear iterations, L2 errors of ξ and φ at the snapshot
+times, max-φ and observable errors) followed by where the wall time went in each run:
+staggered ``species`` / ``mechanics`` (stepper) / ``step other`` / ``observe`` / ``write``;
+monolithic ``assembly`` / ``linear`` (factorisation + solves) / ``other`` / ``observe``.
+``--solvers monolithic`` runs the baseline alone (e.g. through the raft burst) and prints its
+dt range and Newton iterations per step.
+
+Expected cost (one core): the reference scene with ``--end 150`` and the default ladder
+2:4 1.4:2 1:1 (755, 1522 and 2946 cells) takes about 80 s.  Do not go past t ≈ 185 s on the
+reference scene with the baseline: the uniform state turns spinodal there (ξ̄ ≈ 0.17) and the
+fully implicit Newton then needs steps of ~1e-3 s (``--end 200`` did not finish in minutes).
+
+Run from the repository root::
+
+    OMP_NUM_THREADS=1 python runs/bench_compare.py --end 150
+    OMP_NUM_THREADS=1 python runs/bench_compare.py runs/agreement.toml --ladder 2:4 1.41:2 1:1
+    OMP_NUM_THREADS=1 python runs/bench_compare.py --end 400 --solvers monolithic --ladder 2:4   # burst, baseline only
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import numpy as np
+
+from fipy_rafts.compare import DEFAULT_LADDER, compare_scene, format_table, format_timing
+from fipy_rafts.scene import load_scene
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scene", nargs="?", default="runs/reference.toml")
+    p.add_argument("--end", type=float, default=None, help="shorten the window to this end time (s)")
+    p.add_argument("--ladder", nargs="+", default=None, metavar="HF:TF")
+    p.add_argument("--solvers", nargs="+", default=["staggered", "monolithic"])
+    p.add_argument("--reference", choices=("staggered", "monolithic"), default="monolithic")
+    p.add_argument("--verbose", action="store_true")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(message)s", datefmt="%H:%M:%S")
+    scene = load_scene(args.scene)
+    if args.end is not None:
+        snaps = [t for t in scene.output.snapshot_times if t < args.end] + [args.end]
+        scene = scene.replace(time={"end": args.end}, output={"snapshot_times": snaps})
+    ladder = DEFAULT_LADDER if not args.ladder else [tuple(float(x) for x in s.split(":")) for s in args.ladder]
+    times = tuple(scene.output.snapshot_times) or (scene.time.end,)
+    reference = args.reference if args.reference in args.solvers else args.solvers[0]
+    t0 = time.perf_counter()
+    runs, ref, rows = compare_scene(scene, ladder, tuple(args.solvers), reference, times)
+    print(f"scene {scene.scene.name}, end {scene.time.end:g} s, ladder {ladder}; reference: finest "
+          f"{ref.solver} run ({ref.mesh.n_cells} cells)")
+    print(format_table(rows, times))
+    print()
+    print(format_timing(rows))
+    for r in runs:
+        if r.solver == "monolithic" and len(r.series.get("t", [])) > 1:
+            dts = np.diff(r.series["t"])
+            print(f"monolithic {r.mesh.n_cells} cells: dt in [{dts.min():.3g}, {dts.max():.3g}] s, "
+                  f"{r.iterations / max(r.steps, 1):.2f} Newton iterations per step, status {r.status}")
+    print(f"total {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
