@@ -102,7 +102,7 @@ class Simulation:
     def initialise(self, restart: bool = False):
         from .ligand import make_ligand
         from .mesh import build_mesh
-        from .species import SpeciesSolver
+        from .species import SpeciesSolver, initial_cell_xi
         from .stepper import StaggeredStepper, StepController
         from .viscosity import make_law
 
@@ -118,10 +118,8 @@ class Simulation:
         self.species = SpeciesSolver(mesh, P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
                                      include_zeta=P.include_zeta, linear_solver=sc.solver.linear_solver)
         if sc.initial.noise > 0:
-            rng = np.random.Generator(np.random.PCG64(sc.initial.noise_seed))
-            xi = sc.initial.xi + sc.initial.noise * (2 * rng.random(mesh.n_cells) - 1)
             st = self.species.state()
-            st["xi"] = xi
+            st["xi"] = initial_cell_xi(sc.initial, mesh.n_cells)
             st.pop("psi_xi", None)
             self.species.set_state(st)
         mode = sc.solver.mechanics

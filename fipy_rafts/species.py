@@ -126,7 +126,7 @@ from .kinetics import remodelling_jacobian
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DoubleWell", "SpeciesSolver", "CahnHilliard", "SCHEMES", "LINEAR_SOLVERS",
+__all__ = ["DoubleWell", "SpeciesSolver", "initial_cell_xi", "CahnHilliard", "SCHEMES", "LINEAR_SOLVERS",
            "make_linear_solver", "discrete_gradient_energy", "SolverFailure"]
 
 SCHEMES = ("convex-split", "stabilized", "explicit")
@@ -432,6 +432,13 @@ class _Pair:
         self.psi_accepted = np.array(self.psi.value)
 
 
+def initial_cell_xi(initial, n_cells):
+    """ξ⁰ plus the scene's seeded cell noise, ``ξ⁰ + a (2 U[0,1) − 1)`` per cell (PCG64 with
+    ``initial.noise_seed``); the one realisation used by both solvers."""
+    rng = np.random.Generator(np.random.PCG64(initial.noise_seed))
+    return initial.xi + initial.noise * (2.0 * rng.random(n_cells) - 1.0)
+
+
 def _cell_array(value, n_cells, what):
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:
@@ -565,10 +572,7 @@ class SpeciesSolver:
         seeded uniform noise of ``initial.noise`` on ξ) and linear solver; ``kwargs`` override."""
         init = scene.initial
         n_cells = _fipy_mesh(mesh).numberOfCells
-        xi0 = np.full(n_cells, init.xi)
-        if init.noise > 0:
-            rng = np.random.Generator(np.random.PCG64(init.noise_seed))
-            xi0 = xi0 + init.noise * (2.0 * rng.random(n_cells) - 1.0)
+        xi0 = initial_cell_xi(init, n_cells) if init.noise > 0 else np.full(n_cells, init.xi)
         options = {"xi0": xi0, "zeta0": init.zeta, "reference": (init.xi, init.zeta),
                    "linear_solver": scene.solver.linear_solver}
         options.update(kwargs)

@@ -73,6 +73,7 @@ import scipy.sparse as sp
 
 from .. import kinetics
 from ..ligand import make_ligand
+from ..species import initial_cell_xi
 from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
                        linearize, recovered_rim_gradient)
 from .linear import LinearSolver, LinearSolverOptions
@@ -82,13 +83,6 @@ from .pointwise import (BULK_INPUTS, MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U
 log = logging.getLogger(__name__)
 
 __all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun", "SpeciesBoundsError"]
-
-
-def initial_cell_xi(initial, n_cells):
-    """ξ⁰ plus the staggered solver's seeded cell noise: the same PCG64 stream, the same draws
-    (``ξ⁰ + a (2 U[0,1) − 1)`` per FiPy cell, as in :meth:`fipy_rafts.simulation.Simulation.initialise`)."""
-    rng = np.random.Generator(np.random.PCG64(initial.noise_seed))
-    return initial.xi + initial.noise * (2.0 * rng.random(n_cells) - 1.0)
 
 
 class SpeciesBoundsError(RuntimeError):
