@@ -698,8 +698,11 @@ class SpeciesSolver:
                                     self.physics.density_ratio, *self.kr_reference)
 
     def gradient_norm(self) -> np.ndarray:
-        """|∇ξ| at the cells (FiPy's cell gradient, first order; current iterate), 1/µm."""
-        return np.asarray(self.xi.grad.mag)
+        """max(|∇ξ|, |∇ζ|) at the cells (FiPy's cell gradient, first order; current iterate), 1/µm."""
+        norm = np.asarray(self.xi.grad.mag)
+        if self._zeta_pair is not None:
+            norm = np.maximum(norm, np.asarray(self.zeta.grad.mag))
+        return norm
 
     def thickening_source(self) -> np.ndarray:
         """W = Σ_i w_i (n_i − n_i⁰) at the cells (for the mechanics)."""

@@ -282,19 +282,22 @@ class GrowthRateLimit:
             self._table[key] = (float(s[m]), 2 * math.pi / self._k[m])
         return self._table[key]
 
-    def linear_cells(self, xi, gradient_norm):
-        """Mask of the cells in the linear regime: |∇ξ| below :data:`LINEAR_GRADIENT_LIMIT` and, when
-        cell centres were given, farther than one fastest wavelength (at that cell's ξ) from any cell
-        above it (the composition between rafts is set by the rafts, not by a uniform-state
-        instability)."""
+    def linear_cells(self, xi, zeta, gradient_norm):
+        """Mask of the cells in the linear regime: ``gradient_norm`` (the larger of |∇ξ| and |∇ζ|;
+        MRP phase-separates too, late in the reference scene) below :data:`LINEAR_GRADIENT_LIMIT`
+        and, when cell centres were given, farther than one fastest wavelength (at that cell's
+        state) from any cell above it (the composition between rafts is set by the rafts, not by a
+        uniform-state instability)."""
         steep = np.asarray(gradient_norm) >= LINEAR_GRADIENT_LIMIT
         linear = ~steep
         if self._centers is None or not np.any(steep) or not np.any(linear):
             return linear
         from scipy.spatial import cKDTree
         distance, _ = cKDTree(self._centers[steep]).query(self._centers[linear])
-        wavelength = np.array([self._node(round(float(x) / self.spacing), 0)[1]
-                               for x in np.asarray(xi, dtype=float)[linear]])
+        h = self.spacing
+        wavelength = np.array([self._node(round(float(a) / h), round(float(b) / h))[1]
+                               for a, b in zip(np.asarray(xi, dtype=float)[linear],
+                                               np.asarray(zeta, dtype=float)[linear])])
         out = np.zeros_like(linear)
         out[np.flatnonzero(linear)] = distance > wavelength
         return out
@@ -305,7 +308,7 @@ class GrowthRateLimit:
         Linear interpolation in ξ between table nodes (s is convex near the spinodal edge, so this
         errs on the safe side), nearest node in ζ.
         """
-        linear = self.linear_cells(xi, gradient_norm)
+        linear = self.linear_cells(xi, zeta, gradient_norm)
         if not np.any(linear):
             return 0.0
         x = np.asarray(xi, dtype=float)[linear] / self.spacing

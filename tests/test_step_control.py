@@ -106,7 +106,7 @@ def test_growth_limit_ignores_the_membrane_between_formed_rafts():
     grad = np.zeros(x.size)
     grad[0] = 5.0
     lim = GrowthRateLimit(P, xi0=0.1, zeta0=0.01, centers=centers)
-    linear = lim.linear_cells(xi, grad)
+    linear = lim.linear_cells(xi, np.zeros(x.size), grad)
     wavelength = 2 * np.pi / fastest_mode(P, 0.2, 0.0, xi0=0.1, zeta0=0.01)[0]
     assert not linear[0]
     near, far = x < 0.9 * wavelength, x > 1.1 * wavelength
