@@ -381,6 +381,8 @@ class Simulation:
                    "rejected": self.rejected, "growth_limited_steps": self.limited_steps,
                    "sweeps_per_step": self.sweeps_total / max(self.accepted, 1), "wall_time_s": wall}
         summary.update({f"time_{k}_s": v for k, v in self.timing.items()})
+        if self.stepper is not None:
+            summary.update({f"time_{k}_s": v for k, v in self.stepper.timing.items()})
         if self.run is not None:
             self.writer.close()
             series = read_timeseries(self.run.timeseries_path)
