@@ -2,7 +2,7 @@
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
-SCENE ?= demo
+SCENE ?= reference
 
 .PHONY: run test setup clean
 
@@ -15,7 +15,7 @@ $(BIN)/.installed: setup.cfg pyproject.toml
 setup: $(BIN)/.installed
 
 run: $(BIN)/.installed
-	MPLBACKEND=Agg $(BIN)/fipy-rafts run $(SCENE)
+	MPLBACKEND=Agg OMP_NUM_THREADS=1 $(BIN)/fipy-rafts run $(SCENE)
 
 test: $(BIN)/.installed
 	MPLBACKEND=Agg OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
