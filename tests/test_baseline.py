@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 
 from fipy_rafts import kinetics
-from fipy_rafts.baseline.verification import time_series_errors
+from fipy_rafts.baseline.verification import mms_errors, time_series_errors
 from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, SpeciesBoundsError, homogeneous_J0,
                                  homogeneous_curve, run_monolithic)
-from fipy_rafts.baseline.manufactured import ManufacturedMechanics
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.scene import scene_from_dict
 
@@ -104,28 +103,11 @@ def test_well_mixed_species(coarse_mesh, scheme, rate):
 
 
 # ------------------------------------------------------------------ manufactured mechanics
-def _mms_errors(meshes, rim_gradient="recovered", **kw):
-    sc = scene_from_dict({"parameters": {"outer_pressure": kw.pop("outer_pressure")}})
-    mms = ManufacturedMechanics(**kw)
-    hs, l2, h1, nodal, infos = [], [], [], [], []
-    for m in meshes:
-        s = mms.solver(m, sc, rim_gradient=rim_gradient)
-        info = s.step(1.0)
-        assert info.converged
-        e = mms.errors(s)
-        hs.append(np.sqrt(m.area / m.n_cells))
-        l2.append(e["l2"])
-        h1.append(e["h1"])
-        nodal.append(np.max(np.abs(s.U[:, 0:2] - mms.u(s.skmesh.p).T)))
-        infos.append(info)
-    return hs, l2, h1, nodal, infos
-
-
 def test_manufactured_mechanics_dead_rim_load(mms_meshes):
     """Finite strain (|∇u| ~ 0.13), K_r and W from a wavy ξ, rigid modes removed, manufactured
     body force and rim traction (p_o = 0): P1 orders 2 (L2) and 1 (H1)."""
     rate_l2, rate_h1 = 2.0, 1.0
-    hs, l2, h1, _, _ = _mms_errors(mms_meshes, outer_pressure=0.0)
+    hs, l2, h1, _, _ = mms_errors(mms_meshes, outer_pressure=0.0)
     assert np.all(observed_rates(hs, l2) > rate_l2 - 0.2), (l2, observed_rates(hs, l2))
     assert np.all(observed_rates(hs, h1) > rate_h1 - 0.1), (h1, observed_rates(hs, h1))
     assert l2[-1] / l2[0] < 0.1
@@ -135,7 +117,7 @@ def test_manufactured_mechanics_follower_rim_load(mms_meshes):
     """Same with the follower traction p_o (1 + u_R/R)/J0 (p_o = 0.5 MPa), det F0 on the rim from
     the patch-recovered gradient: orders 2 (L2, and at the nodes) and 1 (H1)."""
     rate_l2, rate_h1 = 2.0, 1.0
-    hs, l2, h1, nodal, _ = _mms_errors(mms_meshes, outer_pressure=0.5)
+    hs, l2, h1, nodal, _ = mms_errors(mms_meshes, outer_pressure=0.5)
     assert np.all(observed_rates(hs, l2) > rate_l2 - 0.2), (l2, observed_rates(hs, l2))
     assert np.all(observed_rates(hs, nodal) > rate_l2 - 0.2), (nodal, observed_rates(hs, nodal))
     assert np.all(observed_rates(hs, h1) > rate_h1 - 0.1)
@@ -144,7 +126,7 @@ def test_manufactured_mechanics_follower_rim_load(mms_meshes):
 def test_follower_rim_load_with_element_gradient_is_first_order(mms_meshes):
     """Why the recovered gradient is the default: with the adjacent triangle's P1 gradient in
     det F0 the nodal error of u falls only like h (observed ≈ 1.15 on the finest pair)."""
-    hs, l2, h1, nodal, _ = _mms_errors(mms_meshes, rim_gradient="element", outer_pressure=0.5)
+    hs, l2, h1, nodal, _ = mms_errors(mms_meshes, rim_gradient="element", outer_pressure=0.5)
     assert observed_rates(hs, nodal)[-1] < 1.5, (nodal, observed_rates(hs, nodal))
 
 
@@ -179,7 +161,7 @@ def test_newton_converges_quadratically(mms_meshes):
     """Residual history of a large-load step (u = 0 -> |∇u| ~ 0.13 with follower load): the
     convergence order log(r_{k+1}/r_k)/log(r_k/r_{k-1}) of the last iterations above round-off is
     ≈ 2, and r_{k+1} ≤ C r_k² with one C."""
-    *_, infos = _mms_errors(mms_meshes[1:2], outer_pressure=0.5)
+    *_, infos = mms_errors(mms_meshes[1:2], outer_pressure=0.5)
     r = np.array(infos[0].residuals)
     r = r[r > 1e-12]                       # above the round-off floor
     assert len(r) >= 4, r

@@ -94,24 +94,32 @@ def well_mixed_table(mesh):
                   f"orders={['%.2f' % x for x in _orders(dts, e[:, k])]}")
 
 
+def mms_errors(meshes, rim_gradient="recovered", outer_pressure=0.5, **kw):
+    """One manufactured-mechanics step per mesh: (h, L2, H1, nodal max errors of u, step infos)."""
+    sc = scene_from_dict({"parameters": {"outer_pressure": outer_pressure}})
+    mms = ManufacturedMechanics(**kw)
+    hs, l2, h1, nodal, infos = [], [], [], [], []
+    for m in meshes:
+        s = mms.solver(m, sc, rim_gradient=rim_gradient)
+        info = s.step(1.0)
+        assert info.converged
+        e = mms.errors(s)
+        hs.append(np.sqrt(m.area / m.n_cells))
+        l2.append(e["l2"])
+        h1.append(e["h1"])
+        nodal.append(np.max(np.abs(s.U[:, 0:2] - mms.u(s.skmesh.p).T)))
+        infos.append(info)
+    return hs, l2, h1, nodal, infos
+
+
 def mms_table(cell_sizes):
     print("\n## Manufactured mechanics (finite strain, wavy xi, follower p_o = 0.5 MPa unless noted)")
-    mms = ManufacturedMechanics()
+    meshes = [build_mesh(MeshSpec(cell_size=cs)) for cs in cell_sizes]
     for po, rim in ((0.0, "recovered"), (0.5, "recovered"), (0.5, "element")):
-        sc = scene_from_dict({"parameters": {"outer_pressure": po}})
-        hs, l2, h1, nod = [], [], [], []
-        for cs in cell_sizes:
-            m = build_mesh(MeshSpec(cell_size=cs))
-            s = mms.solver(m, sc, rim_gradient=rim)
-            info = s.step(1.0)
-            assert info.converged
-            e = mms.errors(s)
-            hs.append(np.sqrt(m.area / m.n_cells))
-            l2.append(e["l2"])
-            h1.append(e["h1"])
-            nod.append(np.max(np.abs(s.U[:, 0:2] - mms.u(s.skmesh.p).T)))
-            print(f"p_o={po} rim={rim:9s} triangles={m.n_cells:6d} h={hs[-1]:.3f} L2={l2[-1]:.3e} "
-                  f"H1={h1[-1]:.3e} nodal={nod[-1]:.2e} newton residuals={['%.1e' % r for r in info.residuals]}")
+        hs, l2, h1, nod, infos = mms_errors(meshes, rim_gradient=rim, outer_pressure=po)
+        for m, h, a, b, c, info in zip(meshes, hs, l2, h1, nod, infos):
+            print(f"p_o={po} rim={rim:9s} triangles={m.n_cells:6d} h={h:.3f} L2={a:.3e} "
+                  f"H1={b:.3e} nodal={c:.2e} newton residuals={['%.1e' % r for r in info.residuals]}")
         print(f"   orders: L2 {['%.2f' % x for x in _orders(hs, l2)]}  H1 {['%.2f' % x for x in _orders(hs, h1)]}"
               f"  nodal {['%.2f' % x for x in _orders(hs, nod)]}")
 
