@@ -24,7 +24,10 @@ Discretisation
   predictor, ``e ≈ Δt_n/(Δt_n + Δt_{n−1}) (U_{n+1} − U^{pred})`` (BDF2: ``(2/9)·(U_{n+1} − U^{pred,quad})``,
   the constant-step factor), in a weighted RMS norm over u, ξ, ζ with ``atol_f = tol·s_f`` and
   ``rtol = tol``; accept when ≤ 1, next ``Δt ← Δt·min(2, max(0.2, 0.9 e^{−1/(p+1)}))`` within
-  ``[dt_min, dt_max]``; a failed Newton halves the step.
+  ``[dt_min, dt_max]``; a failed Newton halves the step.  ``time.growth_limit`` caps the next step
+  at c/s_max exactly as in the staggered solver (:class:`fipy_rafts.stability.GrowthRateLimit`, on
+  the triangles' centroid ξ, ζ and P1 gradients): the fully implicit step damps unresolved
+  spinodal modes just as backward Euler does there.
 
 Scene keys: ``[parameters]``, ``[viscosity]`` (any registered law: the Jacobian uses its
 ``value`` and ``derivative``), ``[ligand]``, ``[initial]``, ``[time]`` (all keys), ``[solver]``
@@ -169,6 +172,15 @@ class MonolithicSolver:
         if isinstance(linear_solver, str):
             linear_solver = LinearSolverOptions(method=linear_solver)
         self.skmesh = MeshTri(np.asarray(mesh.vertices, float).T.copy(), np.asarray(mesh.triangles).T.copy())
+        self.growth_limit = None
+        self.growth_limited_steps = 0
+        if scene.time.growth_limit > 0:
+            from ..stability import GrowthRateLimit
+            from ..viscosity import make_law
+            self.growth_limit = GrowthRateLimit(scene.parameters, xi0=scene.initial.xi, zeta0=scene.initial.zeta,
+                                                viscosity=(law or make_law(scene.viscosity)).reference,
+                                                factor=scene.time.growth_limit,
+                                                centers=np.asarray(mesh.cell_centers, float))
         self.elem = element_data(self.skmesh, quadrature_order)
         if rim_gradient not in ("recovered", "element"):
             raise ValueError(f"rim_gradient {rim_gradient!r}: expected 'recovered' or 'element'")
@@ -571,12 +583,36 @@ class MonolithicSolver:
                     log.debug("t=%g: step %g rejected (error %.3g)", self.t, h, e)
                     continue
                 dt = max(dt, h * factor) if capped else h * factor
+            limit = self._growth_dt_limit() if adaptive else np.inf
+            if limit < dt:
+                dt = max(limit, tc.dt_min)
+                self.growth_limited_steps += 1
             self._dt_next = dt
             accepted.append(info)
             self._check_species_bounds()
             if callback is not None:
                 callback(self, info)
         return accepted
+
+    def _growth_dt_limit(self):
+        """``time.growth_limit`` / s_max, the staggered solver's rule (:class:`stability.GrowthRateLimit`)
+        on the triangles: centroid ξ, ζ and the P1 gradients max(|∇ξ|, |∇ζ|)."""
+        if self.growth_limit is None:
+            return np.inf
+        t = self.skmesh.t.T
+        p = self.skmesh.p.T
+        e1, e2 = p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]]
+        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        grads = []
+        for col in (XI, ZETA):
+            v = self.U[:, col]
+            d1, d2 = v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]
+            gx = (d1 * e2[:, 1] - d2 * e1[:, 1]) / det
+            gy = (d2 * e1[:, 0] - d1 * e2[:, 0]) / det
+            grads.append(np.hypot(gx, gy))
+        xi = self.U[t, XI].mean(axis=1)
+        zeta = self.U[t, ZETA].mean(axis=1)
+        return self.growth_limit.dt_limit(xi, zeta, np.maximum(*grads))
 
     def _check_species_bounds(self):
         """Stop (SpeciesBoundsError) when a nodal ξ or ζ leaves [solver.species_min, species_max]."""
