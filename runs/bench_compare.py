@@ -9,16 +9,17 @@ monolithic ``assembly`` / ``linear`` (factorisation + solves) / ``other`` / ``ob
 ``--solvers monolithic`` runs the baseline alone (e.g. through the raft burst) and prints its
 dt range and Newton iterations per step.
 
-Expected cost (one core): the reference scene with ``--end 150`` and the default ladder
-2:4 1.4:2 1:1 (755, 1522 and 2946 cells) takes about 80 s.  Do not go past t ≈ 185 s on the
-reference scene with the baseline: the uniform state turns spinodal there (ξ̄ ≈ 0.17) and the
-fully implicit Newton then needs steps of ~1e-3 s (``--end 200`` did not finish in minutes).
+Expected cost (one core), measured on the reference scene with the default ladder 2:4 1.4:2 1:1
+(755, 1522 and 2946 cells): ``--end 150`` (before the raft burst) about 75 s; ``--end 200`` (through
+the burst at t ≈ 171 s; both solvers resolve it with ``time.growth_limit``) about 21 min, of which the
+finest monolithic run is 640 s.  Past the burst the ξ and φ fields of different resolutions are
+different patterns (L2 errors O(1)); compare the observables there.
 
 Run from the repository root::
 
     OMP_NUM_THREADS=1 python runs/bench_compare.py --end 150
     OMP_NUM_THREADS=1 python runs/bench_compare.py runs/agreement.toml --ladder 2:4 1.41:2 1:1
-    OMP_NUM_THREADS=1 python runs/bench_compare.py --end 400 --solvers monolithic --ladder 2:4   # burst, baseline only
+    OMP_NUM_THREADS=1 python runs/bench_compare.py --end 200 --solvers monolithic --ladder 2:4   # burst, baseline only
 """
 from __future__ import annotations
 
