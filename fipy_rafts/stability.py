@@ -282,6 +282,12 @@ class GrowthRateLimit:
             self._table[key] = (float(s[m]), 2 * math.pi / self._k[m])
         return self._table[key]
 
+    def _node_values(self, i, j, which):
+        """Table entry ``which`` (0: s_max, 1: wavelength) at the nodes (i, j) of integer arrays,
+        evaluated once per distinct node."""
+        keys, inverse = np.unique(np.stack([i, j], axis=1).astype(int), axis=0, return_inverse=True)
+        return np.array([self._node(a, b)[which] for a, b in keys])[inverse.ravel()]
+
     def linear_cells(self, xi, zeta, gradient_norm):
         """Mask of the cells in the linear regime: ``gradient_norm`` (the larger of |∇ξ| and |∇ζ|;
         MRP phase-separates too, late in the reference scene) below :data:`LINEAR_GRADIENT_LIMIT`
@@ -294,10 +300,8 @@ class GrowthRateLimit:
             return linear
         from scipy.spatial import cKDTree
         distance, _ = cKDTree(self._centers[steep]).query(self._centers[linear])
-        h = self.spacing
-        wavelength = np.array([self._node(round(float(a) / h), round(float(b) / h))[1]
-                               for a, b in zip(np.asarray(xi, dtype=float)[linear],
-                                               np.asarray(zeta, dtype=float)[linear])])
+        wavelength = self._node_values(np.rint(np.asarray(xi, dtype=float)[linear] / self.spacing),
+                                       np.rint(np.asarray(zeta, dtype=float)[linear] / self.spacing), 1)
         out = np.zeros_like(linear)
         out[np.flatnonzero(linear)] = distance > wavelength
         return out
@@ -314,9 +318,7 @@ class GrowthRateLimit:
         x = np.asarray(xi, dtype=float)[linear] / self.spacing
         i = np.floor(x).astype(int)
         j = np.rint(np.asarray(zeta, dtype=float)[linear] / self.spacing).astype(int)
-        keys, inverse = np.unique(np.stack([i, j], axis=1), axis=0, return_inverse=True)
-        lo = np.array([self._node(a, b)[0] for a, b in keys])[inverse.ravel()]
-        hi = np.array([self._node(a + 1, b)[0] for a, b in keys])[inverse.ravel()]
+        lo, hi = self._node_values(i, j, 0), self._node_values(i + 1, j, 0)
         frac = x - i
         return max(0.0, float(np.max((1.0 - frac) * lo + frac * hi)))
 

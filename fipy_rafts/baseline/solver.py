@@ -599,20 +599,16 @@ class MonolithicSolver:
         on the triangles: centroid ξ, ζ and the P1 gradients max(|∇ξ|, |∇ζ|)."""
         if self.growth_limit is None:
             return np.inf
-        t = self.skmesh.t.T
-        p = self.skmesh.p.T
-        e1, e2 = p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]]
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        grads = []
-        for col in (XI, ZETA):
-            v = self.U[:, col]
-            d1, d2 = v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]
-            gx = (d1 * e2[:, 1] - d2 * e1[:, 1]) / det
-            gy = (d2 * e1[:, 0] - d1 * e2[:, 0]) / det
-            grads.append(np.hypot(gx, gy))
-        xi = self.U[t, XI].mean(axis=1)
-        zeta = self.U[t, ZETA].mean(axis=1)
-        return self.growth_limit.dt_limit(xi, zeta, np.maximum(*grads))
+        grad = self._triangle_gradients([XI, ZETA])          # (2, 2, n_triangles)
+        norms = np.hypot(grad[:, 0], grad[:, 1])
+        tri = np.asarray(self.mesh.triangles)
+        xi, zeta = self.U[tri, XI].mean(axis=1), self.U[tri, ZETA].mean(axis=1)
+        return self.growth_limit.dt_limit(xi, zeta, np.maximum(norms[0], norms[1]))
+
+    def _triangle_gradients(self, cols):
+        """P1 gradients (constant per triangle) of the nodal fields ``cols``: shape (len(cols), 2, n)."""
+        T0 = self.elem.T[:, 0]  # (n, a, m): basis gradients, constant on P1 triangles
+        return np.einsum("eak,eai->ike", T0[..., 1:3], self.U[self.elem.nodes][..., cols])
 
     def _check_species_bounds(self):
         """Stop (SpeciesBoundsError) when a nodal ξ or ζ leaves [solver.species_min, species_max]."""
@@ -636,8 +632,7 @@ class MonolithicSolver:
         trC = |F0|² + φ², eta = η(tr C), Kr = K_r(centroid ξ, ζ), area."""
         tri = np.asarray(self.mesh.triangles)
         cent = self.U[tri].mean(axis=1)
-        T0 = self.elem.T[:, 0]  # (n, a, m): gradients constant on P1 triangles
-        grad_u = np.einsum("eak,eai->ike", T0[..., 1:3], self.U[self.elem.nodes][..., 0:2])
+        grad_u = self._triangle_gradients([U1, U2])
         k = kinematics(grad_u)
         p = self.prm
         out = {"xi": cent[:, XI], "zeta": cent[:, ZETA], "mu_xi": cent[:, MU_XI], "mu_zeta": cent[:, MU_ZETA],
