@@ -788,17 +788,25 @@ class MechanicsSolver:
         timings["continuation_steps"] = steps
         return x, info, total, history
 
-    def solve(self, W, Kr, dt=None, u_old=None, u_guess=None, continuation=None) -> MechanicsResult:
-        """Solve for u; ``dt=None`` is elastic, else one backward-Euler step from ``u_old``.
+    def solve(self, W, Kr, dt=None, u_old=None, u_guess=None, continuation=None,
+              face_F_old=None) -> MechanicsResult:
+        """Solve for u; ``dt=None`` is elastic, else one implicit step of the Kelvin–Voigt rate
+        Ḟ0 = (F0 − F_old)/dt.
 
         Parameters
         ----------
         W, Kr : cell arrays (n_cells,) or scalars
         dt : float or None
+            The effective step of the rate.  Backward Euler: the step itself.  BDF2 (any
+            multistep rate Ḟ = (a0 F + a1 F_n + a2 F_n−1)/Δt) is the same formula with
+            dt = Δt/a0 and F_old = −(a1 F_n + a2 F_n−1)/a0 (``face_F_old``).
         u_old : MechanicsResult, Newton vector, (n_cells, 2) array, or None (rest state)
+            The state the step starts from (its face F0 is F_old unless ``face_F_old`` is given).
         u_guess : same kinds; default ``u_old``.
         continuation : bool or None
             Fall back to load continuation when direct Newton fails (None: the solver's setting).
+        face_F_old : (n_faces, 2, 2) array or None
+            F_old of the rate, overriding the face F0 of ``u_old``.
         """
         t0 = time.perf_counter()
         g = self.geo
@@ -808,7 +816,10 @@ class MechanicsSolver:
             if not dt > 0:
                 raise ValueError(f"dt must be > 0, got {dt}")
         x_old = self._state_from(u_old)
-        F_old = (u_old.face_F if isinstance(u_old, MechanicsResult) else self.face_F(x_old))
+        if face_F_old is not None:
+            F_old = np.asarray(face_F_old, dtype=float).reshape(g.n_faces, 2, 2)
+        else:
+            F_old = (u_old.face_F if isinstance(u_old, MechanicsResult) else self.face_F(x_old))
         x = self._state_from(u_guess) if u_guess is not None else x_old.copy()
         timings = {"assembly": 0.0, "factor": 0.0, "solve": 0.0}
         args = (W, Kr, dt, F_old, timings)
