@@ -198,6 +198,9 @@ class SolverConfig:
                                     lambda n: None if n >= 1 else "must be >= 1")
     linear_solver: str = _f("lu", "choice", "linear solver (Krylov options are checked against LU)",
                             choices=("lu", "gmres"))
+    species_assembly: str = _f("fast", "choice", "species matrices: fast fixed-pattern assembly with a "
+                               "nested-dissection LU, or FiPy's own sweep (same matrices, slower)",
+                               choices=("fast", "fipy"))
     mechanics: str = _f("auto", "choice", "auto drops the viscous term when eta/(4G) << dt; "
                         "local-linear replaces the mechanics by phi = 1 + W/(4G)",
                         choices=("auto", "quasi-static", "viscous", "local-linear"))

@@ -116,7 +116,8 @@ class Simulation:
         self.ligand = make_ligand(sc.ligand, P, mesh.cell_centers, mesh.cell_areas, sc.mesh.radius,
                                   sc.mesh.shape)
         self.species = SpeciesSolver(mesh, P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
-                                     include_zeta=P.include_zeta, linear_solver=sc.solver.linear_solver)
+                                     include_zeta=P.include_zeta, linear_solver=sc.solver.linear_solver,
+                                     assembly=sc.solver.species_assembly)
         if sc.initial.noise > 0:
             st = self.species.state()
             st["xi"] = initial_cell_xi(sc.initial, mesh.n_cells)

@@ -118,11 +118,13 @@ import time
 
 import numpy as np
 from scipy.sparse.linalg import splu
-from fipy import CellVariable, DiffusionTerm, FaceVariable, ImplicitSourceTerm, TransientTerm
+from fipy import CellVariable, DiffusionTerm, FaceVariable, ImplicitSourceTerm, TransientTerm, Variable
 from fipy.solvers.scipy import LinearGMRESSolver, LinearLUSolver
 from fipy.tools import numerix
 
+from .bdf import BDFStep, bdf_step
 from .kinetics import remodelling_jacobian
+from .pair_system import PairCoefficients, PairSolveError, PairSystem
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +133,8 @@ __all__ = ["DoubleWell", "SpeciesSolver", "initial_cell_xi", "CahnHilliard", "SC
 
 SCHEMES = ("convex-split", "stabilized", "explicit")
 LINEAR_SOLVERS = ("lu", "gmres")
+#: "fast": fixed-pattern assembly and nested-dissection LU (pair_system); "fipy": FiPy's own sweep
+ASSEMBLIES = ("fast", "fipy")
 
 
 class SolverFailure(RuntimeError):
@@ -319,19 +323,26 @@ class _MatrixSourceTerm(ImplicitSourceTerm):
 
 
 class _Pair:
-    """The coupled FiPy equations of one species; built once, driven through Variables.
+    """One species: its state, its FiPy equations (the definition) and the fast assembly.
 
-    Every coefficient is a CellVariable (or FaceVariable) whose value is set from numpy before each
-    sweep (:meth:`update`); FiPy's lazy expression trees cost more than the assembly itself on small
-    meshes.
+    Every coefficient is computed in numpy from the latest iterates (:meth:`update`).  The default
+    ``assembly="fast"`` writes them into the fixed pattern of :class:`~fipy_rafts.pair_system.PairSystem`
+    and solves it there; ``assembly="fipy"`` sets them into the FiPy coefficient variables and sweeps
+    the FiPy equations (built once).  Both give the same matrix and right-hand side
+    (tests/test_pair_system.py).
+
+    State: the iterate (``n``, ``psi``), the accepted state (``n.old``, ``psi_accepted``) and, for
+    BDF2, the state before it (``older``).
     """
 
     def __init__(self, n, well: DoubleWell, gradient, mobility, mobility_law, scheme, stabilization,
-                 solver, theta=1.0):
+                 solver, theta=1.0, system=None, assembly="fast"):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)}")
         if mobility_law not in ("constant", "degenerate"):
             raise ValueError(f"mobility_law: {mobility_law!r} is not one of constant, degenerate")
+        if assembly not in ASSEMBLIES:
+            raise ValueError(f"assembly: {assembly!r} is not one of {', '.join(ASSEMBLIES)}")
         fmesh = n.mesh
         self.name = name = n.name
         self.well = well
@@ -340,12 +351,16 @@ class _Pair:
         self.n = n
         self.psi = CellVariable(mesh=fmesh, name=f"psi_{name}", value=0.0)
         self.psi_accepted = np.array(self.psi.value)
+        #: n at the accepted state before the last one (BDF2), None until a step has been accepted
+        self.older = None
         #: user source S_i (manufactured solutions)
         self.source = np.zeros(fmesh.numberOfCells)
         #: (1 − θ) [∇·(M∇ψ) + r n] at the old state (θ-scheme), set by the owner after each accept
         self.explicit = np.zeros(fmesh.numberOfCells)
         self.theta = th = float(theta)
         self.solver = solver
+        self.assembly = assembly
+        self.system = system if system is not None or assembly == "fipy" else PairSystem(fmesh)
         #: c_fs = w_i²/(4G) of the fixed-stress split (0: plain staggering), set by the stepper
         self.fixed_stress = 0.0
         self.mobility_law = mobility_law
@@ -354,20 +369,26 @@ class _Pair:
             self.stabilization = well.max_concave_curvature if stabilization is None else float(stabilization)
             if self.stabilization < 0:
                 raise ValueError("stabilization: must be >= 0")
-        # coefficient variables
+        self.coefficients = None
+        self._build_fipy_equation(fmesh, th)
+
+    def _build_fipy_equation(self, fmesh, th):
+        """The FiPy terms of the pair (module docstring), driven through coefficient variables."""
+        n = self.n
+        self.transient = Variable(value=1.0)                      # a0 of the BDF formula
         self.rate = CellVariable(mesh=fmesh, value=0.0)          # θ r_i
-        self.rhs_n = CellVariable(mesh=fmesh, value=0.0)         # S_i + explicit part
+        self.rhs_n = CellVariable(mesh=fmesh, value=0.0)         # S_i + explicit part + BDF history
         self.inv_kr = CellVariable(mesh=fmesh, value=1.0)        # 1/K_r
         self.curvature = CellVariable(mesh=fmesh, value=0.0)     # implicit part of f'
         self.rhs_mu = CellVariable(mesh=fmesh, value=0.0)        # −w(φ−1) + explicit part of f'
-        if mobility_law == "constant":
+        if self.mobility_law == "constant":
             self.mobility = th * self.mobility_constant
         else:
             self.mobility = FaceVariable(mesh=fmesh, value=th * self.mobility_constant)
-        eq_n = (TransientTerm(var=n) == DiffusionTerm(coeff=self.mobility, var=self.psi)
+        eq_n = (TransientTerm(coeff=self.transient, var=n) == DiffusionTerm(coeff=self.mobility, var=self.psi)
                 + ImplicitSourceTerm(coeff=self.rate, var=n) + self.rhs_n)
         rhs_mu = self.rhs_mu - DiffusionTerm(coeff=self.gradient, var=n)
-        if scheme != "explicit":
+        if self.scheme != "explicit":
             rhs_mu = rhs_mu + _MatrixSourceTerm(coeff=self.curvature, var=n)
         eq_psi = ImplicitSourceTerm(coeff=self.inv_kr, var=self.psi) == rhs_mu
         self.equation = eq_n & eq_psi
@@ -379,44 +400,114 @@ class _Pair:
         nf = np.asarray(self.n.arithmeticFaceValue.value)
         return self.mobility_constant * np.maximum(nf * (1.0 - nf), 0.0)
 
-    def update(self, inv_kr, coupling, rate):
-        """Set the coefficients from the latest iterates (numpy arrays)."""
-        n = np.asarray(self.n.value)
-        old = np.asarray(self.n.old.value)
+    def well_terms(self, n, old, bdf):
+        """(c, e): the double well of the scheme as [f′] ≈ c n^{new} + e, linearised about the iterate n.
+
+        ñ is the explicit value at the new time of the step's order (old for BDF1, the linear
+        extrapolation old + ω(old − older) for BDF2)."""
         w = self.well
+        extrapolated = old if bdf.order == 1 else bdf.extrapolate(old, self.older)
         if self.scheme == "convex-split":
             c = w.convex_curvature(n)
-            explicit = w.convex_derivative(n) - c * n + w.concave_derivative(old)
-        elif self.scheme == "stabilized":
+            return c, w.convex_derivative(n) - c * n + w.concave_derivative(extrapolated)
+        if self.scheme == "stabilized":
             c = self.stabilization
-            explicit = w.derivative(old) - c * old
-        else:
-            c = 0.0
-            explicit = w.derivative(old)
+            return c, w.derivative(extrapolated) - c * extrapolated
+        return 0.0, w.derivative(extrapolated)
+
+    def update(self, inv_kr, coupling, rate, bdf):
+        """Compute the coefficients from the latest iterates (numpy) for a step ``bdf``."""
+        n = np.asarray(self.n.value)
+        old = np.asarray(self.n.old.value)
+        c, explicit = self.well_terms(n, old, bdf)
         # fixed-stress split: the local mechanical response −c_fs (n − n_k) of μ is implicit,
         # consistent at convergence of the coupling iterations (n = n_k)
         fs = self.fixed_stress
-        self.curvature.setValue(c - fs)
-        self.rhs_mu.setValue(coupling + explicit + fs * n)
-        self.inv_kr.setValue(inv_kr)
-        self.rate.setValue(self.theta * rate)
-        self.rhs_n.setValue(self.source + self.explicit)
-        if self.mobility_law != "constant":
-            self.mobility.setValue(self.theta * self.face_mobility())
+        nc = n.shape[0]
+        rhs_n = self.source + self.explicit
+        if bdf.order == 2:
+            # a0 (n − n_old)/Δt − a2 (n_old − n_older)/Δt = (a0 n + a1 n_old + a2 n_older)/Δt
+            rhs_n = rhs_n + bdf.a2 * (old - self.older) / bdf.dt
+        mobility = self.theta * self.face_mobility()
+        self.coefficients = {
+            "transient": bdf.a0, "dt": bdf.dt, "rate": np.broadcast_to(self.theta * rate, (nc,)),
+            "rhs_n": rhs_n, "inv_kr": np.broadcast_to(inv_kr, (nc,)),
+            "curvature": np.broadcast_to(c - fs, (nc,)), "rhs_mu": np.broadcast_to(coupling + explicit + fs * n, (nc,)),
+            "mobility": mobility}
 
-    def sweep(self, dt):
+    def pair_coefficients(self):
+        """The coefficients as :class:`~fipy_rafts.pair_system.PairCoefficients` (FiPy's sign rule:
+        the reaction rate is implicit where it decays, explicit at the iterate where it grows)."""
+        k = self.coefficients
+        n = np.asarray(self.n.value)
+        old = np.asarray(self.n.old.value)
+        a0_dt = k["transient"] / k["dt"]
+        rate = k["rate"]
+        return PairCoefficients(
+            n_diagonal=a0_dt - np.minimum(rate, 0.0), face_mobility=k["mobility"], psi_diagonal=k["inv_kr"],
+            n_coefficient=k["curvature"], gradient=self.gradient,
+            rhs_n=a0_dt * old + k["rhs_n"] + np.maximum(rate, 0.0) * n, rhs_psi=k["rhs_mu"])
+
+    def _set_fipy_coefficients(self):
+        k = self.coefficients
+        self.transient.setValue(k["transient"])
+        self.rate.setValue(k["rate"])
+        self.rhs_n.setValue(k["rhs_n"])
+        self.inv_kr.setValue(k["inv_kr"])
+        self.curvature.setValue(k["curvature"])
+        self.rhs_mu.setValue(k["rhs_mu"])
+        if self.mobility_law != "constant":
+            self.mobility.setValue(k["mobility"])
+
+    def fipy_system(self):
+        """FiPy's assembled (matrix, right-hand side) for the current coefficients (blocked order,
+        n rows then ψ rows), without changing the state (comparisons with the fast path)."""
+        self._set_fipy_coefficients()
+        keep_n, keep_psi = np.array(self.n.value), np.array(self.psi.value)
+        self.equation.cacheMatrix()
+        self.equation.cacheRHSvector()
+        self.equation.sweep(dt=self.coefficients["dt"], solver=self.solver)
+        A = self.equation.matrix.matrix.tocsr()
+        b = np.array(self.equation.RHSvector)
+        self.n.setValue(keep_n)
+        self.psi.setValue(keep_psi)
+        return A, b
+
+    def sweep(self):
+        """One coupled (n, ψ) solve with the coefficients of the last :meth:`update`.
+
+        Returns (max |Δn|, assembly seconds, factor + solve seconds)."""
         before = np.array(self.n.value)
         t0 = time.perf_counter()
-        s0 = self.solver.solve_seconds
-        self.equation.sweep(dt=dt, solver=self.solver)
-        total = time.perf_counter() - t0
-        solve = self.solver.solve_seconds - s0
+        if self.assembly == "fast":
+            A, b = self.system.assemble(self.pair_coefficients())
+            t1 = time.perf_counter()
+            try:
+                n_new, psi_new = self.system.solve(A, b)
+            except PairSolveError as exc:
+                raise SolverFailure(f"species {self.name}: {exc}") from None
+            solve = time.perf_counter() - t1
+            self.n.setValue(n_new)
+            self.psi.setValue(psi_new)
+            total = time.perf_counter() - t0
+        else:
+            self._set_fipy_coefficients()
+            s0 = self.solver.solve_seconds
+            self.equation.sweep(dt=self.coefficients["dt"], solver=self.solver)
+            total = time.perf_counter() - t0
+            solve = self.solver.solve_seconds - s0
         after = np.asarray(self.n.value)
         if not (np.all(np.isfinite(after)) and np.all(np.isfinite(self.psi.value))):
             raise SolverFailure(f"non-finite values in species {self.name}")
         return float(np.max(np.abs(after - before))), total - solve, solve
 
+    def predict(self, bdf):
+        """Start the iterate at the extrapolation of the step's order (first-sweep predictor)."""
+        if bdf.order == 2 and self.older is not None:
+            self.n.setValue(bdf.extrapolate(np.asarray(self.n.old.value), self.older))
+
     def accept(self):
+        self.older = np.array(self.n.old.value)
         self.n.updateOld()
         self.psi_accepted = np.array(self.psi.value)
 
@@ -424,12 +515,13 @@ class _Pair:
         self.n.setValue(self.n.old.value)
         self.psi.setValue(self.psi_accepted)
 
-    def set_value(self, value, psi=None):
+    def set_value(self, value, psi=None, older=None):
         self.n.setValue(value)
         self.n.updateOld()
         if psi is not None:
             self.psi.setValue(psi)
         self.psi_accepted = np.array(self.psi.value)
+        self.older = None if older is None else np.array(older, dtype=float)
 
 
 def initial_cell_xi(initial, n_cells):
@@ -492,7 +584,7 @@ class SpeciesSolver:
     def __init__(self, mesh, physics, *, xi0, zeta0, include_zeta=None, linear_solver="lu",
                  scheme="convex-split", stabilization=None, reference=None, kr_reference=None,
                  reactions=True, mobility_law=None, solver_tolerance=1e-12, theta=1.0, alpha0=0.0,
-                 phi0=1.0):
+                 phi0=1.0, assembly="fast"):
         self.mesh = mesh
         self.fmesh = fm = _fipy_mesh(mesh)
         self.physics = p = physics
@@ -523,14 +615,18 @@ class SpeciesSolver:
         self._alpha_old = np.array(self.alpha)
         xi = CellVariable(mesh=fm, name="xi", value=xi0, hasOld=True)
         zeta = CellVariable(mesh=fm, name="zeta", value=zeta0, hasOld=self.include_zeta)
+        if linear_solver == "gmres":
+            assembly = "fipy"          # the Krylov option exists for FiPy's own sweep only
+        self.assembly = assembly
+        system = PairSystem(fm) if assembly == "fast" else None
         self._xi_pair = _Pair(xi, self.well, self.gradient, p.mobility_xi, law, scheme, stabilization,
-                              make_linear_solver(linear_solver, solver_tolerance), self.theta)
+                              make_linear_solver(linear_solver, solver_tolerance), self.theta, system, assembly)
         self._zeta_pair = None
         self._zeta_fixed = zeta
         if self.include_zeta:
             self._zeta_pair = _Pair(zeta, self.well, self.gradient, p.mobility_zeta, law, scheme,
                                     stabilization, make_linear_solver(linear_solver, solver_tolerance),
-                                    self.theta)
+                                    self.theta, system, assembly)
         self._initialise_psi()
         self._update_explicit()
 
@@ -574,7 +670,7 @@ class SpeciesSolver:
         n_cells = _fipy_mesh(mesh).numberOfCells
         xi0 = initial_cell_xi(init, n_cells) if init.noise > 0 else np.full(n_cells, init.xi)
         options = {"xi0": xi0, "zeta0": init.zeta, "reference": (init.xi, init.zeta),
-                   "linear_solver": scene.solver.linear_solver}
+                   "linear_solver": scene.solver.linear_solver, "assembly": scene.solver.species_assembly}
         options.update(kwargs)
         return cls(mesh, scene.parameters, **options)
 
@@ -591,19 +687,25 @@ class SpeciesSolver:
         return [self._xi_pair] + ([self._zeta_pair] if self._zeta_pair is not None else [])
 
     def state(self) -> dict:
-        """Copies of the current fields: xi, zeta, psi_xi (, psi_zeta)."""
+        """Copies of the current fields: xi, zeta, psi_xi (, psi_zeta), alpha, and the BDF2 history
+        xi_previous (, zeta_previous) once a step has been accepted."""
         out = {"xi": np.array(self.xi.value), "zeta": np.array(self.zeta.value),
                "psi_xi": np.array(self._xi_pair.psi.value), "alpha": np.array(self._alpha_old)}
+        if self._xi_pair.older is not None:
+            out["xi_previous"] = np.array(self._xi_pair.older)
         if self._zeta_pair is not None:
             out["psi_zeta"] = np.array(self._zeta_pair.psi.value)
+            if self._zeta_pair.older is not None:
+                out["zeta_previous"] = np.array(self._zeta_pair.older)
         return out
 
     def set_state(self, state: dict):
-        """Set current and old state (e.g. from a checkpoint); ψ is optional."""
-        self._xi_pair.set_value(_cell_array(state["xi"], self.n_cells, "xi"), state.get("psi_xi"))
+        """Set current and old state (e.g. from a checkpoint); ψ and the history are optional."""
+        self._xi_pair.set_value(_cell_array(state["xi"], self.n_cells, "xi"), state.get("psi_xi"),
+                                state.get("xi_previous"))
         zeta = _cell_array(state["zeta"], self.n_cells, "zeta")
         if self._zeta_pair is not None:
-            self._zeta_pair.set_value(zeta, state.get("psi_zeta"))
+            self._zeta_pair.set_value(zeta, state.get("psi_zeta"), state.get("zeta_previous"))
         else:
             self._zeta_fixed.setValue(zeta)
         if state.get("psi_xi") is None:
@@ -646,28 +748,32 @@ class SpeciesSolver:
         if zeta is not None and self._zeta_pair is not None:
             self._zeta_pair.source = _cell_array(zeta, self.n_cells, "source zeta")
 
-    def solve_step(self, dt, alpha_new=0.0, phi=1.0, sweeps=1, tolerance=None) -> dict:
+    def solve_step(self, dt, alpha_new=0.0, phi=1.0, sweeps=1, tolerance=None, bdf: BDFStep | None = None) -> dict:
         r"""Advance from the stored old state to t_old + dt (without accepting).
 
         Parameters
         ----------
         dt : float
         alpha_new : float or cell array
-            α_ξ at the new time (backward Euler).
+            α_ξ at the new time.
         phi : float or cell array
             Thickness stretch at the new time.
         sweeps : int
-            Maximum number of block Gauss–Seidel sweeps (each: one coupled (n, ψ) LU solve per species).
+            Maximum number of block Gauss–Seidel sweeps (each: one coupled (n, ψ) solve per species).
         tolerance : float or None
             Stop early when max |Δn| between two sweeps ≤ tolerance (None: exactly ``sweeps`` sweeps).
+        bdf : BDFStep or None
+            The time formula (:mod:`fipy_rafts.bdf`); None is backward Euler at ``dt`` (the θ-scheme
+            when θ < 1).  BDF2 needs θ = 1 and an accepted step behind the current state.
 
         Returns
         -------
         dict
             ``sweeps``, ``change`` (max |Δn| of the last sweep), ``update_seconds`` (numpy
-            coefficients), ``prepare_seconds`` (FiPy matrix assembly), ``solve_seconds`` (LU
-            factorisation + solve), ``converged``.
+            coefficients), ``prepare_seconds`` (matrix assembly), ``solve_seconds`` (factorisation +
+            solve), ``converged``.
         """
+        bdf = self._check_bdf(dt, bdf)
         self.alpha = _cell_array(alpha_new, self.n_cells, "alpha")
         self.phi = _cell_array(phi, self.n_cells, "phi")
         prep = solve = update = 0.0
@@ -679,9 +785,9 @@ class SpeciesSolver:
                 t0 = time.perf_counter()
                 xi, zeta = np.asarray(self.xi.value), np.asarray(self.zeta.value)
                 pair.update(self._inverse_kr(xi, zeta), -self.couplings[index] * (self.phi - 1.0),
-                            self._rates(xi, zeta, self.alpha)[index])
+                            self._rates(xi, zeta, self.alpha)[index], bdf)
                 update += time.perf_counter() - t0
-                c, tp, ts = pair.sweep(dt)
+                c, tp, ts = pair.sweep()
                 change = max(change, c)
                 prep += tp
                 solve += ts
@@ -690,6 +796,40 @@ class SpeciesSolver:
         converged = tolerance is None or change <= tolerance
         return {"sweeps": done, "change": change, "update_seconds": update, "prepare_seconds": prep,
                 "solve_seconds": solve, "converged": bool(converged)}
+
+    def _check_bdf(self, dt, bdf):
+        if bdf is None:
+            return bdf_step(1, dt)
+        if abs(bdf.dt - dt) > 1e-12 * dt:
+            raise ValueError(f"solve_step: dt = {dt} but the BDF step has dt = {bdf.dt}")
+        if bdf.order == 2:
+            if self.theta != 1.0:
+                raise ValueError("BDF2 needs theta = 1 (the theta-scheme is a one-step alternative)")
+            if self._xi_pair.older is None:
+                raise ValueError("BDF2 needs an accepted step behind the current state (start with BDF1)")
+        return bdf
+
+    def predict(self, bdf: BDFStep):
+        """Set the iterate to the extrapolation of ``bdf``'s order (a first guess for the sweeps)."""
+        for pair in self._pairs():
+            pair.predict(bdf)
+
+    def fipy_systems(self, dt, alpha_new=0.0, phi=1.0, bdf: BDFStep | None = None):
+        """The (fast, FiPy) assembled systems of each species for the current iterates (tests).
+
+        Returns a list, per species, of ((A_fast, b_fast), (A_fipy, b_fipy)) in FiPy's blocked order."""
+        bdf = self._check_bdf(dt, bdf)
+        self.alpha = _cell_array(alpha_new, self.n_cells, "alpha")
+        self.phi = _cell_array(phi, self.n_cells, "phi")
+        out = []
+        for index, pair in enumerate(self._pairs()):
+            xi, zeta = np.asarray(self.xi.value), np.asarray(self.zeta.value)
+            pair.update(self._inverse_kr(xi, zeta), -self.couplings[index] * (self.phi - 1.0),
+                        self._rates(xi, zeta, self.alpha)[index], bdf)
+            system = pair.system if pair.system is not None else PairSystem(self.fmesh)
+            fast = system.to_fipy_order(*system.assemble(pair.pair_coefficients()))
+            out.append((fast, pair.fipy_system()))
+        return out
 
     # ------------------------------------------------------------ coupling outputs
     def kr(self) -> np.ndarray:
@@ -810,9 +950,9 @@ class CahnHilliard:
         done = 0
         for done in range(1, int(sweeps) + 1):
             t0 = time.perf_counter()
-            self._pair.update(1.0, 0.0, 0.0)
+            self._pair.update(1.0, 0.0, 0.0, bdf_step(1, dt))
             prep += time.perf_counter() - t0
-            change, tp, ts = self._pair.sweep(dt)
+            change, tp, ts = self._pair.sweep()
             prep += tp
             solve += ts
             if tolerance is not None and change <= tolerance:

@@ -1,0 +1,204 @@
+r"""The coupled (n, ψ) finite-volume system of one species: fixed-pattern assembly and direct solve.
+
+The species equations of :mod:`fipy_rafts.species` are written as FiPy terms; those terms are the
+definition of the discretisation.  FiPy rebuilds every term's matrix on each sweep (about 30 µs per
+cell) and factorises with COLAMD, whose fill grows fast on these saddle-point systems.  This module
+assembles the *same* matrix and right-hand side directly into a sparsity pattern computed once per
+mesh, and factorises it in a fill-reducing order computed once per mesh.  ``tests/test_pair_system.py``
+checks, for every scheme and option of the species solver, that both give the same matrix and
+right-hand side to round-off.
+
+System
+------
+On cell c (area :math:`V_c`), with interior faces f = (L, R), face weight
+:math:`w_f = |f|/d_f` (face length over the distance between the two cell centres, FiPy's
+two-point flux without non-orthogonal correction) and no flux through the rim:
+
+.. math::
+
+    V_c\, d^n_c\, n_c - \sum_{f\ni c} M_f w_f (\psi_{nb} - \psi_c) &= V_c\, b^n_c, \\
+    V_c\, d^\psi_c\, \psi_c - V_c\, k_c\, n_c + \gamma \sum_{f\ni c} w_f (n_{nb} - n_c) &= V_c\, b^\psi_c,
+
+with cell coefficients :math:`d^n` (transient and implicit reaction part), :math:`d^\psi`
+(= 1/K_r), :math:`k` (the implicit part of f′ minus the fixed-stress stiffness), face mobilities
+:math:`M_f`, the gradient coefficient γ, and right-hand sides :math:`b^n, b^\psi` per unit area
+(:class:`PairCoefficients`).  FiPy's row scaling (each row integrated over its cell) is kept.
+
+Unknown order and factorisation
+-------------------------------
+The unknowns are interleaved per cell, (n_0, ψ_0, n_1, ψ_1, …), and permuted once by a geometric
+nested dissection of the cells (:func:`fipy_rafts.fv_operators.nested_dissection_order`, both
+unknowns of a cell together).  SuperLU then factorises in that order (``permc_spec="NATURAL"``)
+with diagonal pivots (``diag_pivot_thresh=0``), followed by one step of iterative refinement; if the
+refined residual is not at round-off level the matrix is refactorised with threshold partial
+pivoting.  Measured on the R = 5 µm disk, one factor + solve (runs/bench_species.py): 11 ms at 2946
+cells and 60 ms at 11.7k cells, against 18–29 ms and 170–280 ms with COLAMD on FiPy's blocked
+order (fill 11.8 against 16–17 at 2946 cells); SuperLU's MMD on AᵀA + A took 58 ms and 6–7 s.
+
+The matrix changes with every sweep (1/K_r, the convex curvature of f′ and the reaction rates are
+evaluated at the latest iterate), so a factorisation is reused only when the caller says the
+coefficients are unchanged (:meth:`PairSystem.solve` with ``reuse=True``): the stabilised scheme with
+constant mobility, K_r ≡ 1 and no reactions at a repeated step size (the generic Cahn–Hilliard mode).
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from .fv_operators import nested_dissection_order
+
+log = logging.getLogger(__name__)
+
+__all__ = ["PairSystem", "PairCoefficients", "PairSolveError"]
+
+#: refined relative residual above which the diagonal-pivot factorisation is redone with pivoting
+REFINED_RESIDUAL_LIMIT = 1e-10
+
+
+class PairSolveError(RuntimeError):
+    """The direct solve produced non-finite values."""
+
+
+@dataclasses.dataclass
+class PairCoefficients:
+    """Coefficients of one (n, ψ) system (module docstring); cell arrays per unit area.
+
+    Attributes
+    ----------
+    n_diagonal : (N,) array
+        d^n: a0/Δt plus the implicit (decaying) part of the reaction rate.
+    face_mobility : float or (n_faces,) array
+        M_f on all faces of the FiPy mesh (exterior faces are ignored).
+    psi_diagonal : (N,) array
+        d^ψ = 1/K_r.
+    n_coefficient : (N,) array
+        k: the implicit part of f′ minus the fixed-stress stiffness.
+    gradient : float
+        γ.
+    rhs_n, rhs_psi : (N,) arrays
+        b^n and b^ψ.
+    """
+
+    n_diagonal: np.ndarray
+    face_mobility: object
+    psi_diagonal: np.ndarray
+    n_coefficient: np.ndarray
+    gradient: float
+    rhs_n: np.ndarray
+    rhs_psi: np.ndarray
+
+
+class PairSystem:
+    """Fixed-pattern assembly and direct solve of the (n, ψ) system on one FiPy mesh.
+
+    Built once per mesh and shared by the species of a solver.  :meth:`assemble` returns the matrix
+    (CSC, in the solve order) and the right-hand side; :meth:`solve` factorises and solves it;
+    :meth:`to_fipy_order` maps a solve-order system to FiPy's blocked (n-rows, ψ-rows) order.
+
+    Parameters
+    ----------
+    fmesh : fipy Mesh2D
+    """
+
+    def __init__(self, fmesh):
+        interior = np.asarray(fmesh.interiorFaces)
+        left, right = np.asarray(fmesh.faceCellIDs.filled(0))[:, interior]
+        self.interior = interior
+        self.left, self.right = left.astype(np.int64), right.astype(np.int64)
+        self.weights = np.asarray(fmesh._faceAreas)[interior] / np.asarray(fmesh._cellDistances)[interior]
+        self.volumes = np.asarray(fmesh.cellVolumes, dtype=float)
+        n = self.n_cells = len(self.volumes)
+        self.size = 2 * n
+        cells = np.arange(n)
+        L, R = self.left, self.right
+        # entries in a fixed order: nn diag, nψ diag, nψ off (L,R), (R,L), ψψ diag, ψn diag, ψn off
+        rows = np.concatenate([2 * cells, 2 * cells, 2 * L, 2 * R, 2 * cells + 1, 2 * cells + 1,
+                               2 * L + 1, 2 * R + 1])
+        cols = np.concatenate([2 * cells, 2 * cells + 1, 2 * R + 1, 2 * L + 1, 2 * cells + 1, 2 * cells,
+                               2 * R, 2 * L])
+        # fill-reducing order of the cells (the graph is the face adjacency), both unknowns together
+        adjacency = sp.coo_matrix((np.ones(len(L)), (L, R)), shape=(n, n)).tocsr()
+        centers = np.asarray(fmesh.cellCenters).T
+        cell_order = nested_dissection_order(centers, adjacency + adjacency.T)
+        self.perm = np.stack([2 * cell_order, 2 * cell_order + 1], axis=1).ravel()
+        self.iperm = np.empty_like(self.perm)
+        self.iperm[self.perm] = np.arange(self.size)
+        rp, cp = self.iperm[rows], self.iperm[cols]
+        keys = cp * self.size + rp                         # column-major: CSC order
+        unique, self._slot = np.unique(keys, return_inverse=True)
+        self._indices = (unique % self.size).astype(np.int32)
+        self._indptr = np.searchsorted(unique // self.size, np.arange(self.size + 1)).astype(np.int32)
+        self.nnz = len(unique)
+        self.factor_seconds = 0.0
+        self.assembly_seconds = 0.0
+        self._lu = None
+        self._matrix = None
+
+    # ------------------------------------------------------------ assembly
+    def face_sums(self, face_values):
+        """Σ_{f ∋ c} face_values_f over the interior faces of each cell."""
+        n = self.n_cells
+        return np.bincount(self.left, face_values, n) + np.bincount(self.right, face_values, n)
+
+    def assemble(self, c: PairCoefficients):
+        """(A, b): the system in the solve order (CSC matrix, right-hand side)."""
+        t0 = time.perf_counter()
+        V = self.volumes
+        mobility = c.face_mobility
+        if np.ndim(mobility) == 0:
+            mw = float(mobility) * self.weights
+        else:
+            mw = np.asarray(mobility, dtype=float)[self.interior] * self.weights
+        gw = float(c.gradient) * self.weights
+        values = np.concatenate([c.n_diagonal * V, self.face_sums(mw), -mw, -mw, c.psi_diagonal * V,
+                                 -c.n_coefficient * V - self.face_sums(gw), gw, gw])
+        data = np.bincount(self._slot, values, self.nnz)
+        A = sp.csc_matrix((data, self._indices, self._indptr), shape=(self.size, self.size))
+        b = np.empty(self.size)
+        b[0::2] = c.rhs_n * V
+        b[1::2] = c.rhs_psi * V
+        self.assembly_seconds += time.perf_counter() - t0
+        return A, b[self.perm]
+
+    # ------------------------------------------------------------ solve
+    def solve(self, A, b, reuse=False):
+        """Solve A x = b (solve order); returns (n, ψ) cell arrays.
+
+        ``reuse=True`` keeps the factorisation of the previous call (the caller guarantees that A
+        has not changed)."""
+        t0 = time.perf_counter()
+        try:
+            if not (reuse and self._lu is not None):
+                self._lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0)
+                self._matrix = A
+            lu, A = self._lu, self._matrix
+            x = lu.solve(b)
+            r = b - A @ x
+            x += lu.solve(r)
+            r = b - A @ x
+            scale = np.max(np.abs(b)) + 1e-300
+            if not np.all(np.isfinite(x)) or np.max(np.abs(r)) > REFINED_RESIDUAL_LIMIT * scale:
+                log.debug("pair solve: refined residual %.2e with diagonal pivots; refactorising with "
+                          "partial pivoting", np.max(np.abs(r)) / scale)
+                self._lu = lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.1)
+                x = lu.solve(b)
+                x += lu.solve(b - A @ x)
+            if not np.all(np.isfinite(x)):
+                raise PairSolveError("the (n, psi) direct solve produced non-finite values")
+        finally:
+            self.factor_seconds += time.perf_counter() - t0
+        x = x[self.iperm]
+        return x[0::2], x[1::2]
+
+    # ------------------------------------------------------------ comparisons
+    def to_fipy_order(self, A, b):
+        """The solve-order system in FiPy's blocked order (n rows/columns first, then ψ)."""
+        n = self.n_cells
+        blocked = np.concatenate([2 * np.arange(n), 2 * np.arange(n) + 1])   # FiPy index -> interleaved
+        idx = self.iperm[blocked]
+        return A[idx][:, idx], b[idx]
