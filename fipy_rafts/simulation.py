@@ -88,8 +88,6 @@ class Simulation:
         self.t_wall0 = time.perf_counter()
         self._last_log = self.t_wall0
         self.timing = {"species+mechanics": 0.0, "observe": 0.0, "write": 0.0}
-        self.accepted = 0
-        self.rejected = 0
         self.rejected_since_last = 0
         self.sweeps_total = 0
         self.last_row = None
@@ -149,20 +147,22 @@ class Simulation:
             viscosity_reference=self.law.reference, mechanics_mode=mode, coupling=sc.solver.coupling,
             coupling_tolerance=sc.solver.coupling_tolerance, max_sweeps=sc.solver.max_sweeps)
         T = sc.time
-        self.controller = StepController(T.tolerance, T.dt_min, T.dt_max, adaptive=T.adaptive,
-                                         norm=T.error_norm, weights=np.tile(mesh.cell_areas, 3))
         self.growth_limit = None
+        limit = None
         if T.adaptive and T.growth_limit > 0:
             from .stability import GrowthRateLimit
             self.growth_limit = GrowthRateLimit(P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
                                                 viscosity=self.law.reference if mode != "none" else 0.0,
                                                 factor=T.growth_limit, centers=mesh.cell_centers)
+            limit = self._growth_dt_limit
             log.info("growth-rate step limit: s_max dt <= %g in cells still in the linear regime",
                      T.growth_limit)
-        self.limited_steps = 0
-        self.dt = T.dt_initial
+        self.controller = StepController(T.tolerance, T.dt_min, T.dt_max, adaptive=T.adaptive,
+                                         norm=T.error_norm, weights=np.tile(mesh.cell_areas, 3), scheme=T.scheme,
+                                         dt_initial=T.dt_initial, growth_limit=limit,
+                                         species_range=(sc.solver.species_min, sc.solver.species_max))
+        log.info("time scheme %s, tolerance %g (%s norm)", T.scheme, T.tolerance, T.error_norm)
         self.dt_prev = None
-        self.y_prev = None
         self.snapshot_times = sorted(set(T_ for T_ in sc.output.snapshot_times) | {T.end})
         self.next_snapshot = 0
         self.next_checkpoint = sc.output.checkpoint_interval
@@ -173,6 +173,7 @@ class Simulation:
             self.writer = TimeSeriesWriter(self.run.timeseries_path, columns, restart_time=self.stepper.t) \
                 if self.run else None
         else:
+            self.controller.start(self.stepper.state_vector())
             self.writer = TimeSeriesWriter(self.run.timeseries_path, columns) if self.run else None
             self.observe(0.0, None)
             self.write()
@@ -190,10 +191,10 @@ class Simulation:
         self.species.set_state(species_state)
         self.stepper.set_state({k[8:]: v for k, v in state.items() if k.startswith("stepper_")})
         m = ck.metadata
-        self.dt = m["dt"]
+        controller = {k[11:]: v for k, v in state.items() if k.startswith("controller_")}
+        controller.update(m["controller"])
+        self.controller.set_state(controller)
         self.dt_prev = m["dt_prev"]
-        self.y_prev = state.get("y_prev")
-        self.accepted, self.rejected = m["accepted"], m["rejected"]
         self.next_snapshot = int(np.searchsorted(self.snapshot_times, self.stepper.t, side="right"))
         self.next_checkpoint = self.stepper.t + self.scene.output.checkpoint_interval
         log.info("restarted from t = %.6g s (%d steps)", self.stepper.t, self.accepted)
@@ -203,9 +204,11 @@ class Simulation:
             return
         state = {f"species_{k}": np.asarray(v) for k, v in self.species.state().items()}
         state.update({f"stepper_{k}": np.asarray(v) for k, v in self.stepper.get_state().items()})
-        if self.y_prev is not None:
-            state["y_prev"] = self.y_prev
-        meta = {"dt": self.dt, "dt_prev": self.dt_prev, "accepted": self.accepted, "rejected": self.rejected}
+        controller = self.controller.get_state()
+        arrays = {k: v for k, v in controller.items() if isinstance(v, np.ndarray)}
+        state.update({f"controller_{k}": v for k, v in arrays.items()})
+        meta = {"dt_prev": self.dt_prev,
+                "controller": {k: v for k, v in controller.items() if k not in arrays}}
         write_checkpoint(self.run.checkpoint_path, state, scene_toml_text=self.scene_text, metadata=meta,
                          ignore=RESTART_MAY_CHANGE)
 
@@ -218,83 +221,47 @@ class Simulation:
     def done(self) -> bool:
         return self.t >= self.scene.time.end * (1 - 1e-12)
 
+    @property
+    def accepted(self) -> int:
+        return self.controller.accepted
+
+    @property
+    def rejected(self) -> int:
+        return self.controller.rejected
+
+    @property
+    def limited_steps(self) -> int:
+        return self.controller.growth_limited
+
+    @property
+    def dt(self) -> float:
+        """The proposed next step."""
+        return self.controller.dt
+
     def step(self):
-        """Take one accepted step (retrying rejected ones); raises RunStopped on failure."""
-        from .stepper import StepFailure
+        """Take one accepted step (the controller retries rejected ones); raises RunStopped on failure."""
+        from .stepper import StepStop
 
         T = self.scene.time
-        ctl = self.controller
         target = self.snapshot_times[self.next_snapshot] if self.next_snapshot < len(self.snapshot_times) else T.end
-        while True:
-            dt = min(self.dt, T.end - self.t, max(target - self.t, 0.0) or self.dt)
-            if target - self.t < 1.01 * dt:
-                dt = target - self.t
-            y_n = self.stepper.state_vector()
-            t0 = time.perf_counter()
-            try:
-                info = self.stepper.solve_step(dt)
-            except StepFailure as exc:
-                self.timing["species+mechanics"] += time.perf_counter() - t0
-                self.stepper.reject()
-                self.rejected += 1
-                self.rejected_since_last += 1
-                log.warning("step t = %.6g s, dt = %.3g s failed (%s block): %s", self.t, dt, exc.block, exc)
-                self.dt = dt / 4
-                if self.dt < T.dt_min:
-                    self._stop(f"time step fell below dt_min = {T.dt_min:g} s at t = {self.t:.6g} s after "
-                               f"a failed step in the {exc.block} block: {exc}")
-                continue
+        t0 = time.perf_counter()
+        try:
+            outcome = self.controller.advance(self.stepper, min(target, T.end))
+        except StepStop as exc:
             self.timing["species+mechanics"] += time.perf_counter() - t0
-            y_new = self.stepper.trial_vector()
-            if not np.all(np.isfinite(y_new)):
-                self.stepper.reject()
-                self.dt = dt / 4
-                if self.dt < T.dt_min:
-                    self._stop(f"non-finite values at t = {self.t:.6g} s with dt at its minimum")
-                continue
-            err = ctl.error(y_new, y_n, self.y_prev, dt, self.dt_prev) if ctl.adaptive else 0.0
-            if ctl.adaptive and err > 1.0:
-                self.stepper.reject()
-                self.rejected += 1
-                self.rejected_since_last += 1
-                if dt <= T.dt_min * (1 + 1e-9):
-                    self._stop(f"time step reached dt_min = {T.dt_min:g} s at t = {self.t:.6g} s with the error "
-                               f"estimate still {err:.3g} x the tolerance {ctl.tolerance:g}: the dynamics is "
-                               "faster than dt_min (check `fipy-rafts analyze` for the growth time)")
-                self.dt = max(ctl.next_dt(dt, err), T.dt_min)
-                continue
-            self.stepper.accept(dt)
-            self.accepted += 1
-            self.sweeps_total += info.sweeps
-            self.y_prev = y_n
-            self.dt_prev = dt
-            if ctl.adaptive:
-                self.dt = ctl.next_dt(dt, err)
-            self.last_info = info
-            self.last_err = err
-            self._apply_growth_limit()
-            break
-        self._check_ranges()
-        return info
+            self._stop(str(exc))
+        self.timing["species+mechanics"] += time.perf_counter() - t0
+        self.rejected_since_last += outcome.rejected
+        self.sweeps_total += outcome.info.sweeps
+        self.dt_prev = outcome.dt
+        self.last_info = outcome.info
+        self.last_err = outcome.error
+        return outcome.info
 
-    def _apply_growth_limit(self):
-        """Clamp the next step to c/s_max (:class:`stability.GrowthRateLimit`)."""
-        if self.growth_limit is None:
-            return
-        f = self.stepper.species_fields()
-        limit = self.growth_limit.dt_limit(f["xi"], f["zeta"], self.species.gradient_norm())
-        if limit < self.dt:
-            self.dt = max(limit, self.scene.time.dt_min)
-            self.limited_steps += 1
-
-    def _check_ranges(self):
-        lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
-        f = self.stepper.species_fields()
-        for name in ("xi", "zeta"):
-            a = f[name]
-            if a.min() < lo or a.max() > hi:
-                self._stop(f"{name} left the allowed range [{lo:g}, {hi:g}] at t = {self.t:.6g} s "
-                           f"(min {a.min():.4g}, max {a.max():.4g}); set solver.species_min/max to allow it")
+    def _growth_dt_limit(self, stepper) -> float:
+        """c/s_max of the committed state (:class:`stability.GrowthRateLimit`)."""
+        f = stepper.species_fields()
+        return self.growth_limit.dt_limit(f["xi"], f["zeta"], self.species.gradient_norm())
 
     def _stop(self, message):
         log.error(message)

@@ -1,40 +1,56 @@
-"""The staggered time stepper: species ⇄ mechanics sweeps and adaptive steps.
+r"""Time stepping: the staggered species ⇄ mechanics step and the adaptive step controller.
 
-One time step t → t + Δt (backward Euler in both blocks) is the fixed point
-φ = H(φ) of the map
+One staggered step
+------------------
+A step t_n → t_{n+1} = t_n + Δt of the BDF formula of order p (:mod:`fipy_rafts.bdf`: backward
+Euler, or variable-step BDF2 once an accepted step lies behind t_n) in both blocks is the fixed
+point φ = H(φ) of the map
 
-    φ ↦ n = Species(n_old; φ, α(t + Δt))  ↦  (W(n), K_r(n))  ↦  φ' = Mechanics(u_old; W, K_r, Δt)
+    φ ↦ n = Species(n_n, n_{n−1}; φ, α(t_{n+1}))  ↦  (W(n), K_r(n))  ↦  φ' = Mechanics(F_n, F_{n−1}; W, K_r)
 
-iterated by :mod:`fipy_rafts.coupling` (Gauss–Seidel, Aitken or Anderson)
-until both block changes, measured in the max norm,
+iterated by :mod:`fipy_rafts.coupling` (Gauss–Seidel, Aitken or Anderson) until both block
+changes, in the max norm, are below ``solver.coupling_tolerance``:
+|φ_{k+1} − φ_k|∞ ≤ tol and |n_{k+1} − n_k|∞ ≤ tol.  The species use the same BDF formula as the
+Kelvin–Voigt rate of the mechanics, Ḟ0 = (a0 F0 + a1 F_n + a2 F_{n−1})/Δt, which the mechanics
+solves as a backward-Euler rate from the history state x* = −(a1 x_n + a2 x_{n−1})/a0 with the
+step Δt/a0 (the face F0 is affine in the Newton vector x, so x* carries F*).  The converged sweeps
+are therefore one BDF step of the coupled system, of order p.
 
-    |φ_k+1 − φ_k|∞ ≤ tol   and   |n_k+1 − n_k|∞ ≤ tol          (tol = solver.coupling_tolerance)
+The first sweep starts from the extrapolation of the last accepted steps (φ, n and the mechanics
+state; :meth:`fipy_rafts.bdf.BDFStep.extrapolate`), which is also the linearisation point of the
+convex part of f′.  A step whose sweeps do not converge within ``solver.max_sweeps`` (or stall: no
+halving of the φ residual in :data:`STALL_SWEEPS` sweeps), whose mechanics fails, or that produces a
+non-finite value raises :class:`StepFailure`.
 
-A step whose sweeps do not converge within ``solver.max_sweeps`` (or stall:
-no halving of the φ residual in :data:`STALL_SWEEPS` sweeps), whose
-mechanics fails, or that produces a non-finite value is retried with Δt/4.
-
-Adaptive steps (:class:`StepController`): the local error of backward Euler
-is estimated from the linear predictor y_p = y_n + Δt (y_n − y_n−1)/Δt_prev,
-
-    LTE ≈ Δt/(Δt + Δt_prev) · (y_n+1 − y_p),     err = ‖LTE‖ / tol
-
-over y = (ξ, ζ, φ) at the cells (absolute: the fields are O(1)), in the
-max norm or (``time.error_norm = "rms"``) the area-weighted root mean
-square ‖e‖ = (Σ_c A_c e_c² / Σ_c A_c)^(1/2) over the three fields (the
-norm of Hairer–Wanner's step control: the max norm makes the moving raft
-interfaces, a few cells, set the step of the whole membrane).  The first
-step, with no history, uses the constant predictor (conservative).  Steps
-with err > 1 are rejected; the next step is Δt · clip(0.9 err^(−1/2), 0.2, 2),
-bounded by [dt_min, dt_max].  Reaching dt_min stops the run.
-
-Scene reductions (each logged once): ``scene.model = "species"`` has no
-mechanics (φ ≡ 1); ``solver.mechanics = "local-linear"`` replaces the
-mechanics by φ = 1 + W/(4G); ``"auto"`` drops the viscous term of a step
-when η/(4G) < 1e-4 Δt (quasi-static elastic); a frozen ζ
+Scene reductions (each logged once): ``scene.model = "species"`` has no mechanics (φ ≡ 1);
+``solver.mechanics = "local-linear"`` replaces the mechanics by φ = 1 + W/(4G); ``"auto"`` drops the
+viscous term of a step when η/(4G) < 1e-4 Δt (quasi-static elastic); a frozen ζ
 (``parameters.include_zeta = false``) is not solved.
 
-The stepper calls the physics modules only through their public methods.
+Step control (:class:`StepController`)
+--------------------------------------
+The controller owns the accept/reject loop of both solvers: the local error estimate, the
+tolerance's meaning, accept/reject, retry factors, the dt_min stop, the growth-rate limit and the
+species-range check.  The estimated local error of y = (ξ, ζ, φ) at the cells (absolute: the fields
+are O(1)) is, for a step of order p taken after the accepted values y_n, y_{n−1}, …,
+
+* BDF1: LTE ≈ Δt/(Δt + Δt_n) · (y_{n+1} − y^P) with the linear predictor y^P through y_n, y_{n−1}
+  (at constant steps this is 1.5× the Milne value Δt/(2Δt + Δt_n): a conservative estimate); the
+  first step of a run, with no history, uses ½ (y_{n+1} − y_n);
+* BDF2: Milne's device with the quadratic predictor through y_n, y_{n−1}, y_{n−2},
+  LTE ≈ C_c/(C_c + Π/3!) · (y_{n+1} − y^P) (:func:`fipy_rafts.bdf.local_error_factor`; 2/11 at
+  constant steps); until three values exist, the BDF1 estimate (conservative).
+
+err = ‖LTE‖/tolerance in the max norm or (``time.error_norm = "rms"``) the area-weighted root mean
+square ‖e‖ = (Σ_c A_c e_c² / Σ_c A_c)^½ over the three fields.  A step with err > 1 is rejected and
+retried at Δt · clip(0.9 err^(−1/(q+1)), 0.2, 2) (q the order of the estimate); a failed step is
+retried at Δt/4; an accepted step proposes the next Δt by the same rule, capped by the step-ratio
+limit 2 (:data:`fipy_rafts.bdf.MAX_STEP_RATIO`: BDF2 is zero-stable for ratios below 1 + √2),
+``dt_max`` and the growth-rate limit (:class:`fipy_rafts.stability.GrowthRateLimit`).  A rejected or
+failed step is retried with the same history (variable-step BDF2 stays valid for any smaller ratio),
+so only the first step of a run (or of a restart without history) is first order.  Output times
+are hit exactly; a step that would leave less than itself before an output time is halved instead
+of leaving a sliver.  Reaching dt_min stops the run (:class:`StepStop`).
 """
 from __future__ import annotations
 
@@ -44,14 +60,19 @@ import time
 
 import numpy as np
 
+from .bdf import MAX_STEP_RATIO, BDFStep, bdf_step, local_error_factor, predict
 from .coupling import make_accelerator
 
 log = logging.getLogger(__name__)
 
-__all__ = ["StepFailure", "StepController", "StaggeredStepper", "StepInfo"]
+__all__ = ["StepFailure", "StepStop", "StepController", "StaggeredStepper", "StepInfo", "StepOutcome",
+           "ERROR_NORMS", "TIME_SCHEMES"]
 
 #: norms of the local error estimate: "max" over cells, or "rms" (area-weighted root mean square)
 ERROR_NORMS = ("max", "rms")
+
+#: time schemes of the scene key ``time.scheme`` and their BDF orders
+TIME_SCHEMES = {"bdf1": 1, "bdf2": 2}
 
 #: a step whose φ residual has not halved over this many sweeps (against the best of the
 #: previous as many) is abandoned early and retried smaller
@@ -70,65 +91,302 @@ class StepFailure(RuntimeError):
         self.history = history or []
 
 
+class StepStop(RuntimeError):
+    """The controller cannot go on (dt_min reached, a species out of range): the run stops."""
+
+
 @dataclasses.dataclass
 class StepInfo:
+    """What one accepted staggered step did."""
     dt: float
     sweeps: int
     residuals: list
     mechanics_iterations: int
     mechanics_mode: str
     converged: bool
+    order: int = 1
 
 
+@dataclasses.dataclass
+class StepOutcome:
+    """One accepted step of :meth:`StepController.advance`: the solver's info, the step taken, its
+    error estimate (in units of the tolerance), the rejected/failed attempts before it and whether the
+    growth-rate limit cut the next step."""
+    info: object
+    dt: float
+    error: float
+    rejected: int
+    growth_limited: bool
+
+
+# ------------------------------------------------------------------ step control
 class StepController:
-    """Backward-Euler error estimate and step-size choice (see module docstring)."""
+    """Adaptive BDF1/BDF2 step control shared by the solvers (module docstring).
 
-    def __init__(self, tolerance, dt_min, dt_max, adaptive=True, safety=0.9, grow=2.0, shrink=0.2,
-                 norm="max", weights=None):
+    Parameters
+    ----------
+    tolerance : float
+        Local error tolerance (absolute, per step, in the chosen norm).
+    dt_min, dt_max : float
+    adaptive : bool
+        False: fixed steps (the initial step, cut only to hit output times).
+    norm : {"max", "rms"}
+    weights : array or None
+        Area weights of the entries of y (the rms norm); None: equal weights.
+    scheme : {"bdf1", "bdf2"}
+    dt_initial : float
+    growth_limit : callable or None
+        ``growth_limit(solver) -> dt`` bound on the next step (the growth-rate limit).
+    species_range : (float, float) or None
+        Allowed range of every species value (``solver.species_fields()``); leaving it stops the run.
+
+    The solver driven by :meth:`advance` provides ``t``, ``solve_step(bdf) -> info`` (a trial step,
+    raising :class:`StepFailure`), ``trial_vector()`` (y of the trial), ``state_vector()`` (y of the
+    committed state), ``accept(dt)``, ``reject()``, ``snapshot()``/``restore(snapshot)`` (the
+    committed state, for the first step) and, for the range check, ``species_fields()``.
+    """
+
+    def __init__(self, tolerance, dt_min, dt_max, adaptive=True, safety=0.9, grow=MAX_STEP_RATIO, shrink=0.2,
+                 norm="max", weights=None, *, scheme="bdf1", dt_initial=None, failure_shrink=0.25,
+                 growth_limit=None, species_range=None):
         if norm not in ERROR_NORMS:
             raise ValueError(f"norm: {norm!r} is not one of {', '.join(ERROR_NORMS)}")
+        if scheme not in TIME_SCHEMES:
+            raise ValueError(f"scheme: {scheme!r} is not one of {', '.join(TIME_SCHEMES)}")
+        if grow > 1 + np.sqrt(2):
+            raise ValueError(f"grow: {grow} exceeds the zero-stability bound 1 + sqrt(2) of BDF2")
         self.tolerance = tolerance
         self.dt_min = dt_min
         self.dt_max = dt_max
         self.adaptive = adaptive
         self.safety, self.grow, self.shrink = safety, grow, shrink
+        self.failure_shrink = failure_shrink
         self.norm = norm
         self.weights = None if weights is None else np.asarray(weights, dtype=float) / np.sum(weights)
+        self.scheme = scheme
+        self.max_order = TIME_SCHEMES[scheme]
+        self.growth_limit = growth_limit
+        self.species_range = species_range
+        self.dt = dt_initial
+        #: accepted values of y, newest first, and the steps that led to them (None before the first)
+        self.values = []
+        self.steps = []
+        self.accepted = 0
+        self.rejected = 0
+        self.growth_limited = 0
+
+    # ------------------------------------------------------------ estimates
+    def _norm(self, e) -> float:
+        if self.norm == "max":
+            return float(np.max(np.abs(e))) / self.tolerance
+        w = self.weights if self.weights is not None else np.full(e.shape, 1.0 / e.size)
+        return float(np.sqrt(w @ e ** 2)) / self.tolerance
 
     def error(self, y_new, y_n, y_prev, dt, dt_prev) -> float:
+        """The BDF1 estimate (module docstring) from y_n, y_{n−1} and the step before (tests, baseline)."""
         if y_prev is None or dt_prev is None:
             lte = 0.5 * (y_new - y_n)
         else:
             pred = y_n + dt * (y_n - y_prev) / dt_prev
             lte = dt / (dt + dt_prev) * (y_new - pred)
-        if self.norm == "max":
-            return float(np.max(np.abs(lte))) / self.tolerance
-        w = self.weights if self.weights is not None else np.full(lte.shape, 1.0 / lte.size)
-        return float(np.sqrt(w @ lte ** 2)) / self.tolerance
+        return self._norm(lte)
 
-    def next_dt(self, dt, err) -> float:
+    def estimate(self, y_new, bdf: BDFStep) -> tuple[float, int]:
+        """(err, q): the error estimate of a trial y_new of step ``bdf`` from the recorded history,
+        and the order q of the estimate (1: LTE = O(Δt²), 2: O(Δt³))."""
+        vals, dts = self.values, self.steps
+        if bdf.order == 2 and len(vals) >= 3:
+            pred = predict(vals[:3], dts[:2], 2, bdf.dt)
+            return self._norm(local_error_factor(bdf, dts[:2]) * (y_new - pred)), 2
+        y_prev = vals[1] if len(vals) >= 2 else None
+        return self.error(y_new, vals[0], y_prev, bdf.dt, dts[0] if len(vals) >= 2 else None), 1
+
+    def next_dt(self, dt, err, order=1) -> float:
         if not self.adaptive:
             return dt
-        factor = self.grow if err <= 0 else float(np.clip(self.safety * err ** -0.5, self.shrink, self.grow))
+        factor = self.grow if err <= 0 else float(np.clip(self.safety * err ** (-1.0 / (order + 1)),
+                                                          self.shrink, self.grow))
         return float(np.clip(dt * factor, self.dt_min, self.dt_max))
 
+    # ------------------------------------------------------------ history
+    def start(self, y0):
+        """Begin a run at the state y0 (no history)."""
+        self.values = [np.array(y0, dtype=float)]
+        self.steps = [None]
 
+    def order(self) -> int:
+        """The order of the next step: the scheme's, limited by the accepted history."""
+        return min(self.max_order, len(self.values))
+
+    def _record(self, y, dt):
+        self.values = ([np.array(y, dtype=float)] + self.values)[:3]
+        self.steps = ([float(dt)] + self.steps)[:3]
+
+    def get_state(self) -> dict:
+        """Everything the next steps depend on (checkpoints)."""
+        out = {"dt": self.dt, "accepted": self.accepted, "rejected": self.rejected,
+               "growth_limited": self.growth_limited, "history_length": len(self.values),
+               "history_steps": [s for s in self.steps if s is not None]}
+        for i, v in enumerate(self.values):
+            out[f"history_{i}"] = v
+        return out
+
+    def set_state(self, state: dict):
+        self.dt = float(state["dt"])
+        self.accepted, self.rejected = int(state["accepted"]), int(state["rejected"])
+        self.growth_limited = int(state.get("growth_limited", 0))
+        n = int(state["history_length"])
+        self.values = [np.array(state[f"history_{i}"], dtype=float) for i in range(n)]
+        steps = [float(s) for s in state["history_steps"]]
+        self.steps = (steps + [None])[:n]
+
+    # ------------------------------------------------------------ the loop
+    def _step_size(self, t, target) -> float:
+        dt = self.dt
+        remaining = target - t
+        if remaining <= dt * (1 + 1e-9):
+            return remaining
+        if self.adaptive and remaining < 2 * dt:
+            return 0.5 * remaining           # two even steps instead of a step and a sliver
+        return dt
+
+    def _failed(self, solver, dt, exc):
+        solver.reject()
+        self.rejected += 1
+        log.warning("step t = %.6g s, dt = %.3g s failed (%s block): %s", solver.t, dt, exc.block, exc)
+        self.dt = dt * self.failure_shrink
+        if self.dt < self.dt_min:
+            raise StepStop(f"time step fell below dt_min = {self.dt_min:g} s at t = {solver.t:.6g} s "
+                           f"after a failed step in the {exc.block} block: {exc}") from None
+
+    def _first_step(self, solver, target) -> StepOutcome:
+        """The first step of a run, by step doubling: a step Δt and two steps Δt/2 (backward Euler)
+        from the same state; each half step's local error is ≈ (y_Δt − y_Δt/2,Δt/2)/2.  Accepted:
+        the two half steps.  (With no history there is no predictor; step doubling also sees that a
+        step over a stiff transient, such as the initial Kelvin–Voigt creep, is accurate.)"""
+        rejected = 0
+        while True:
+            dt = self._step_size(solver.t, target)
+            half = bdf_step(1, 0.5 * dt)
+            start = solver.snapshot()
+            try:
+                solver.solve_step(bdf_step(1, dt))
+                y_full = solver.trial_vector()
+                solver.reject()
+                solver.solve_step(half)
+                solver.accept(half.dt)
+                y_half = solver.state_vector()
+                info = solver.solve_step(half)
+            except StepFailure as exc:
+                solver.restore(start)
+                rejected += 1
+                self._failed(solver, dt, exc)
+                continue
+            y_new = solver.trial_vector()
+            err = self._norm(0.5 * (y_full - y_new)) if np.all(np.isfinite(y_full)) else np.inf
+            if err > 1.0 or not np.all(np.isfinite(y_new)):
+                solver.reject()
+                solver.restore(start)
+                rejected += 1
+                self.rejected += 1
+                if dt <= self.dt_min * (1 + 1e-9):
+                    raise StepStop(f"time step reached dt_min = {self.dt_min:g} s at t = {solver.t:.6g} s with the "
+                                   f"error estimate still {err:.3g} x the tolerance {self.tolerance:g}: the dynamics "
+                                   "is faster than dt_min (check `fipy-rafts analyze` for the growth time)")
+                self.dt = max(self.next_dt(dt, err if np.isfinite(err) else 1e6, 1), self.dt_min)
+                continue
+            solver.accept(half.dt)
+            self.accepted += 2
+            self._record(y_half, half.dt)
+            self._record(solver.state_vector(), half.dt)
+            self.dt = self.next_dt(half.dt, err, 1)
+            return self._after_accept(solver, info, dt, err, rejected)
+
+    def _after_accept(self, solver, info, dt, err, rejected) -> StepOutcome:
+        limited = False
+        if self.growth_limit is not None and self.adaptive:
+            limit = self.growth_limit(solver)
+            if limit < self.dt:
+                self.dt = max(limit, self.dt_min)
+                self.growth_limited += 1
+                limited = True
+        self._check_ranges(solver)
+        return StepOutcome(info, dt, err, rejected, limited)
+
+    def advance(self, solver, target) -> StepOutcome:
+        """Take one accepted step of ``solver`` towards ``target`` (an output or end time), retrying
+        rejected and failed attempts; raises :class:`StepStop` when it cannot.
+
+        The first step of a run (no history) is taken by step doubling (:meth:`_first_step`): the
+        outcome then covers two accepted half steps."""
+        if self.adaptive and len(self.values) == 1:
+            return self._first_step(solver, target)
+        rejected = 0
+        while True:
+            dt = self._step_size(solver.t, target)
+            bdf = bdf_step(self.order(), dt, self.steps[0] if self.order() == 2 else None)
+            try:
+                info = solver.solve_step(bdf)
+            except StepFailure as exc:
+                rejected += 1
+                self._failed(solver, dt, exc)
+                continue
+            y_new = solver.trial_vector()
+            if not np.all(np.isfinite(y_new)):
+                solver.reject()
+                rejected += 1
+                self.rejected += 1
+                self.dt = dt * self.failure_shrink
+                if self.dt < self.dt_min:
+                    raise StepStop(f"non-finite values at t = {solver.t:.6g} s with dt at its minimum")
+                continue
+            err, q = self.estimate(y_new, bdf) if self.adaptive else (0.0, bdf.order)
+            if self.adaptive and err > 1.0:
+                solver.reject()
+                rejected += 1
+                self.rejected += 1
+                if dt <= self.dt_min * (1 + 1e-9):
+                    raise StepStop(f"time step reached dt_min = {self.dt_min:g} s at t = {solver.t:.6g} s with the "
+                                   f"error estimate still {err:.3g} x the tolerance {self.tolerance:g}: the dynamics "
+                                   "is faster than dt_min (check `fipy-rafts analyze` for the growth time)")
+                self.dt = max(self.next_dt(dt, err, q), self.dt_min)
+                continue
+            solver.accept(dt)
+            self.accepted += 1
+            self._record(solver.state_vector(), dt)
+            self.dt = self.next_dt(dt, err, q) if self.adaptive else self.dt
+            return self._after_accept(solver, info, dt, err, rejected)
+
+    def _check_ranges(self, solver):
+        if self.species_range is None:
+            return
+        lo, hi = self.species_range
+        for name, a in solver.species_fields().items():
+            if a.min() < lo or a.max() > hi:
+                raise StepStop(f"{name} left the allowed range [{lo:g}, {hi:g}] at t = {solver.t:.6g} s "
+                               f"(min {a.min():.4g}, max {a.max():.4g}); set solver.species_min/max to allow it")
+
+
+# ------------------------------------------------------------------ the staggered step
 class StaggeredStepper:
     """Sweep-coupled species and mechanics for one scene.
 
     Parameters
     ----------
-    species : SpeciesSolver (``solve_step(dt, alpha, phi)``, ``accept()``, ``reject()``,
-        ``kr()``, ``thickening_source()``, cell variables ``xi``, ``zeta``)
-    mechanics : object with ``solve(W, Kr, dt=None, u_old=None, u_guess=None)`` or None
+    species : SpeciesSolver (``solve_step(dt, alpha, phi, bdf=)``, ``predict(bdf)``, ``accept()``,
+        ``reject()``, ``kr()``, ``thickening_source()``, cell variables ``xi``, ``zeta``)
+    mechanics : object with ``solve(W, Kr, dt=None, u_old=None, u_guess=None)`` and ``face_F(x)``, or None
     ligand : LigandSource (cell pattern)
     shear_modulus, viscosity_reference : float
         For the local-linear closure and the quasi-static test.
     mechanics_mode : {"auto", "quasi-static", "viscous", "local-linear", "none"}
+    predictor : bool
+        Start the sweeps of a step from the extrapolation of the last accepted steps.
     """
 
     def __init__(self, species, mechanics, ligand, *, n_cells, shear_modulus, viscosity_reference,
-                 mechanics_mode="auto", coupling="anderson", coupling_tolerance=1e-6, max_sweeps=30):
+                 mechanics_mode="auto", coupling="anderson", coupling_tolerance=1e-6, max_sweeps=30,
+                 predictor=True):
         self.species = species
         self.mechanics = mechanics
         self.ligand = ligand
@@ -139,12 +397,16 @@ class StaggeredStepper:
         self.tol = coupling_tolerance
         self.max_sweeps = max_sweeps
         self.n_cells = n_cells
-        # committed state
+        self.predictor = bool(predictor)
+        # committed state, and the accepted state before it (BDF2 history, predictor)
         self.t = 0.0
         self.u = np.zeros((n_cells, 2))
         self.phi = np.ones(n_cells)
-        self.mech = None          # last accepted mechanics result (or None)
-        self.mech_state = None    # its full Newton vector (the state of the next viscous step)
+        self.phi_prev = None
+        self.dt_prev = None
+        self.mech = None              # last accepted mechanics result (or None)
+        self.mech_state = None        # its full Newton vector (the state of the next viscous step)
+        self.mech_state_prev = None   # the Newton vector of the accepted state before it
         self._trial = None
         self._last_mode = None
         self.timing = {"species": 0.0, "mechanics": 0.0}
@@ -167,22 +429,46 @@ class StaggeredStepper:
         f = self.species_fields()
         return np.concatenate([f["xi"], f["zeta"]])
 
+    def _mechanics_start(self):
+        """The committed mechanics state as a Newton vector (or the solver's own input kind)."""
+        if self.mech is not None and hasattr(self.mech, "state"):
+            return self.mech.state
+        return self.mech_state
+
     # -------------------------------------------------------------- one step
-    def solve_step(self, dt) -> StepInfo:
-        """Compute the state at t + dt from the committed state (nothing is committed)."""
+    def solve_step(self, step) -> StepInfo:
+        """Compute the state at t + dt from the committed state (nothing is committed).
+
+        ``step`` is a :class:`fipy_rafts.bdf.BDFStep`, or a float (backward Euler at that dt)."""
+        bdf = step if isinstance(step, BDFStep) else bdf_step(1, float(step))
+        dt = bdf.dt
+        if bdf.order == 2 and (self.phi_prev is None or self.dt_prev is None):
+            raise ValueError("BDF2 needs an accepted step behind the committed state")
         t_new = self.t + dt
         alpha = self.ligand.alpha(t_new)
         mode = self._mode_for(dt)
         self.accelerator.reset()
-        phi_x = self.phi.copy()
-        u_guess = self.mech_state
+        extrapolate = self.predictor and self.phi_prev is not None
+        # the predictor: the linear extrapolation of the last two accepted states
+        guess = bdf if bdf.order == 2 else (bdf_step(2, dt, self.dt_prev) if extrapolate else None)
+        phi_x = guess.extrapolate(self.phi, self.phi_prev) if extrapolate else self.phi.copy()
+        if extrapolate:
+            self.species.predict(guess)
+        x_n = self._mechanics_start()
+        u_guess = x_n
+        if extrapolate and x_n is not None and self.mech_state_prev is not None:
+            u_guess = guess.extrapolate(np.asarray(x_n), self.mech_state_prev)
+        # the BDF rate of F0 as a backward-Euler rate from x* with the step dt/a0
+        u_old, dt_rate = x_n, dt
+        if bdf.order == 2 and x_n is not None and self.mech_state_prev is not None:
+            u_old, dt_rate = bdf.history(np.asarray(x_n), self.mech_state_prev), bdf.effective_dt
         n_prev = None
         residuals = []
         mech_iters = 0
         result = None
         for sweep in range(1, self.max_sweeps + 1):
             t0 = time.perf_counter()
-            self.species.solve_step(dt, alpha, phi_x)
+            self.species.solve_step(dt, alpha, phi_x, bdf=bdf)
             n_now = self._species_vector()
             self.timing["species"] += time.perf_counter() - t0
             if not np.all(np.isfinite(n_now)):
@@ -190,7 +476,7 @@ class StaggeredStepper:
                                   "species", residuals)
             if mode == "none":
                 self._trial = (n_now, phi_x, self.u, None)
-                return StepInfo(dt, 1, [], 0, mode, True)
+                return StepInfo(dt, 1, [], 0, mode, True, bdf.order)
             t0 = time.perf_counter()
             W = self.species.thickening_source()
             Kr = self.species.kr()
@@ -199,10 +485,8 @@ class StaggeredStepper:
             else:
                 from .mechanics import MechanicsError
                 try:
-                    result = self.mechanics.solve(W, Kr, dt=dt if mode == "viscous" else None,
-                                                  u_old=self.mech if self.mech is not None and
-                                                  hasattr(self.mech, "state") else self.mech_state,
-                                                  u_guess=u_guess, continuation=sweep == 1)
+                    result = self.mechanics.solve(W, Kr, dt=dt_rate if mode == "viscous" else None,
+                                                  u_old=u_old, u_guess=u_guess, continuation=sweep == 1)
                 except MechanicsError as exc:
                     raise StepFailure(f"mechanics failed at sweep {sweep} (dt = {dt:.3g} s): {exc}",
                                       "mechanics", residuals) from None
@@ -216,7 +500,7 @@ class StaggeredStepper:
             n_prev = n_now
             if r_phi <= self.tol and (r_n <= self.tol or r_phi <= 1e-3 * self.tol):
                 self._trial = (n_now, phi_h, result.u if result is not None else self.u, result)
-                return StepInfo(dt, sweep, residuals, mech_iters, mode, True)
+                return StepInfo(dt, sweep, residuals, mech_iters, mode, True, bdf.order)
             recent = [r for r, _ in residuals[-2 * STALL_SWEEPS:]]
             if sweep >= 2 * STALL_SWEEPS and min(recent[STALL_SWEEPS:]) > 0.5 * min(recent[:STALL_SWEEPS]):
                 hist = ", ".join(f"{a:.2e}" for a, _ in residuals)
@@ -237,16 +521,31 @@ class StaggeredStepper:
     def accept(self, dt):
         n_now, phi, u, result = self._trial
         self.species.accept()
+        self.phi_prev = self.phi
         self.phi = np.array(phi, dtype=float)
         self.u = np.array(u, dtype=float)
+        previous = self._mechanics_start()
+        self.mech_state_prev = None if previous is None else np.array(previous, dtype=float)
         self.mech = result
         if result is not None:
             self.mech_state = np.array(result.state)
+        self.dt_prev = float(dt)
         self.t += dt
         self._trial = None
 
     def reject(self):
         self.species.reject()
+        self._trial = None
+
+    def snapshot(self):
+        """The committed state of both blocks (:meth:`restore` returns to it)."""
+        return self.species.state(), self.get_state(), self.mech
+
+    def restore(self, snapshot):
+        species, state, mech = snapshot
+        self.species.set_state(species)
+        self.set_state(state)
+        self.mech = mech
         self._trial = None
 
     # -------------------------------------------------------------- fields
@@ -265,6 +564,11 @@ class StaggeredStepper:
             state.update(J0=np.asarray(self.mech.J0).copy(), trC=np.asarray(self.mech.trC).copy())
         if self.mech_state is not None:
             state["mech_state"] = self.mech_state.copy()
+        if self.phi_prev is not None:
+            state["phi_prev"] = self.phi_prev.copy()
+            state["dt_prev"] = self.dt_prev
+        if self.mech_state_prev is not None:
+            state["mech_state_prev"] = self.mech_state_prev.copy()
         return state
 
     def set_state(self, state: dict):
@@ -273,6 +577,10 @@ class StaggeredStepper:
         self.phi = np.array(state["phi"], dtype=float)
         self.mech = None
         self.mech_state = np.array(state["mech_state"], dtype=float) if "mech_state" in state else None
+        self.mech_state_prev = (np.array(state["mech_state_prev"], dtype=float) if "mech_state_prev" in state
+                                else None)
+        self.phi_prev = np.array(state["phi_prev"], dtype=float) if "phi_prev" in state else None
+        self.dt_prev = float(state["dt_prev"]) if "dt_prev" in state else None
         if "J0" in state:
             self.mech = _MechanicsFields(u=self.u, J0=np.array(state["J0"]), phi=self.phi,
                                          trC=np.array(state["trC"]))

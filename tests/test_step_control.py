@@ -74,7 +74,7 @@ class _FakeSpecies:
         self.xi = type("V", (), {"value": np.full(n, 0.1)})()
         self.zeta = type("V", (), {"value": np.full(n, 0.01)})()
 
-    def solve_step(self, dt, alpha, phi):
+    def solve_step(self, dt, alpha, phi, bdf=None):
         self.xi.value = 0.1 - (np.asarray(phi) - 1.0)
 
     def thickening_source(self):
