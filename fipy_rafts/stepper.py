@@ -142,7 +142,7 @@ class StepController:
 
     The solver driven by :meth:`advance` provides ``t``, ``solve_step(bdf) -> info`` (a trial step,
     raising :class:`StepFailure`), ``trial_vector()`` (y of the trial), ``state_vector()`` (y of the
-    committed state), ``accept(dt)``, ``reject()``, ``snapshot()``/``restore(snapshot)`` (the
+    committed state), ``accept(dt, t_new)``, ``reject()``, ``snapshot()``/``restore(snapshot)`` (the
     committed state, for the first step) and, for the range check, ``species_fields()``.
     """
 
@@ -250,6 +250,11 @@ class StepController:
             return 0.5 * remaining           # two even steps instead of a step and a sliver
         return dt
 
+    @staticmethod
+    def _landing(solver, dt, target):
+        """The new time: exactly ``target`` when the step was sized to reach it."""
+        return target if solver.t + dt >= target - 1e-12 * max(1.0, abs(target)) else None
+
     def _failed(self, solver, dt, exc):
         solver.reject()
         self.rejected += 1
@@ -295,7 +300,7 @@ class StepController:
                                    "is faster than dt_min (check `fipy-rafts analyze` for the growth time)")
                 self.dt = max(self.next_dt(dt, err if np.isfinite(err) else 1e6, 1), self.dt_min)
                 continue
-            solver.accept(half.dt)
+            solver.accept(half.dt, self._landing(solver, half.dt, target))
             self.accepted += 2
             self._record(y_half, half.dt)
             self._record(solver.state_vector(), half.dt)
@@ -351,7 +356,7 @@ class StepController:
                                    "is faster than dt_min (check `fipy-rafts analyze` for the growth time)")
                 self.dt = max(self.next_dt(dt, err, q), self.dt_min)
                 continue
-            solver.accept(dt)
+            solver.accept(dt, self._landing(solver, dt, target))
             self.accepted += 1
             self._record(solver.state_vector(), dt)
             self.dt = self.next_dt(dt, err, q) if self.adaptive else self.dt
@@ -518,7 +523,8 @@ class StaggeredStepper:
     def state_vector(self):
         return np.concatenate([self._species_vector(), self.phi])
 
-    def accept(self, dt):
+    def accept(self, dt, t_new=None):
+        """Commit the trial; the time becomes ``t_new`` (exactly) or t + dt."""
         n_now, phi, u, result = self._trial
         self.species.accept()
         self.phi_prev = self.phi
@@ -530,7 +536,7 @@ class StaggeredStepper:
         if result is not None:
             self.mech_state = np.array(result.state)
         self.dt_prev = float(dt)
-        self.t += dt
+        self.t = self.t + dt if t_new is None else float(t_new)
         self._trial = None
 
     def reject(self):

@@ -1,23 +1,30 @@
-"""Generic Cahn–Hilliard example: PFHub benchmark 1a (spinodal decomposition, no-flux square).
+"""Generic Cahn–Hilliard example: PFHub benchmark 1b (spinodal decomposition, no-flux square).
 
-Problem (PFHub benchmark 1, variant a: square with no-flux walls), in its own non-dimensional units::
+Physics (PFHub benchmark 1, variant b: the square with no-flux walls), in its own non-dimensional
+units::
 
     ∂c/∂t = ∇·(M ∇μ),   μ = f′(c) − κ ∇²c,   f = ρ (c − c_α)² (c_β − c)²
-    ρ = 5, c_α = 0.3, c_β = 0.7, κ = 2, M = 5, domain [0, 200]², c0 below.
+    ρ = 5, c_α = 0.3, c_β = 0.7, κ = 2, M = 5, domain [0, 200]², c0 = 0.5 + 0.01 (cosines, below).
 
-The square comes from the project's mesh builder (Gmsh Frontal-Delaunay triangles, centred at the
-origin: x = X + 100), the equations from :class:`fipy_rafts.species.CahnHilliard` (FiPy (c, μ) pair,
-Eyre's convex splitting, Newton sweeps, scipy LU).  The free energy after every step is the
-number to compare with the community results (PFHub publishes F(t) curves); at the full size
-(cell_size ≈ 1–2, t up to 1e4–1e6) this takes hours in FiPy, so the defaults here are a small,
-coarse run.
+Discretisation: the project's Gmsh square (Frontal-Delaunay triangles, centred at the origin:
+x = X + 100), :class:`fipy_rafts.species.CahnHilliard` (finite-volume (c, μ) pair, Eyre's convex
+split of f with the concave part extrapolated, Newton sweeps, variable-step BDF2), adaptive steps
+from the project's step controller (local error of c per step ≤ ``--tolerance`` in the area-weighted
+rms norm).
+
+Cost and accuracy: at the default cell size 2.8 (11.4k triangles) and tolerance 2e-4 the run to
+t = 1000 takes 263 steps (about 2 minutes on one core).  Its free energies are within 0.3 % of a
+run at tolerance 1e-5 at every printed time
+(``python runs/bench_time_order.py ch``); halving the tolerance moves F(100) by 0.2 % and F(1000)
+by 0.03 %.  The spatial error at this cell size is not included (PFHub's own meshes are finer).
 
 Run::
 
-    OMP_NUM_THREADS=1 python runs/example_cahn_hilliard.py [--cell-size 5] [--dt 1] [--steps 50]
+    OMP_NUM_THREADS=1 python runs/example_cahn_hilliard.py [--cell-size 2.8] [--tolerance 2e-4] [--end 1000]
 
-It prints a table of t and F.  ``tests/test_species.py`` imports :func:`run` and checks one
-number (the free energy after 20 steps on a coarse mesh) against a stored reference.
+It prints a table of t, F, accepted steps and wall time.  ``tests/test_species.py`` imports
+:func:`run`, runs it on a coarse mesh to t = 100 and checks F(0) against the PFHub value and F(100)
+at the default tolerance against a ten-times tighter run.
 """
 from __future__ import annotations
 
@@ -29,8 +36,14 @@ import numpy as np
 from fipy_rafts import MeshSpec, build_mesh
 from fipy_rafts.species import CahnHilliard
 
+# ------------------------------------------------------------------ parameters
 HALF_SIDE = 100.0
 PARAMETERS = {"well_height": 5.0, "wells": (0.3, 0.7), "gradient_coefficient": 2.0, "mobility": 5.0}
+CELL_SIZE = 2.8
+TOLERANCE = 2e-4
+END = 1000.0
+REPORT_TIMES = (1.0, 10.0, 100.0, 200.0, 500.0, 1000.0)
+DT_INITIAL = 0.1
 
 
 def initial_condition(points):
@@ -42,29 +55,31 @@ def initial_condition(points):
                          + np.cos(0.025 * x - 0.15 * y) * np.cos(0.07 * x - 0.02 * y))
 
 
-def run(cell_size=5.0, dt=1.0, steps=50, sweeps=8, tolerance=1e-10):
-    """Run the benchmark; returns (mesh, solver, rows) with rows (t, F, sweeps, seconds)."""
+def run(cell_size=CELL_SIZE, tolerance=TOLERANCE, end=END, times=REPORT_TIMES, time_scheme="bdf2"):
+    """Run the benchmark; returns (mesh, solver, rows) with rows (t, F, accepted steps, wall seconds)."""
     mesh = build_mesh(MeshSpec(shape="square", radius=HALF_SIDE, cell_size=cell_size))
-    ch = CahnHilliard(mesh, n0=initial_condition(mesh.cell_centers), **PARAMETERS)
+    ch = CahnHilliard(mesh, n0=initial_condition(mesh.cell_centers), time_scheme=time_scheme, **PARAMETERS)
     rows = [(0.0, ch.free_energy()["total"], 0, 0.0)]
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        info = ch.step(dt, sweeps=sweeps, tolerance=tolerance)
-        rows.append((info["time"], info["free_energy"], info["sweeps"], time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    steps = 0
+    for t in [t for t in times if t <= end]:
+        steps += len(ch.advance(t, tolerance, dt_initial=DT_INITIAL))
+        rows.append((ch.time, ch.free_energy()["total"], ch._controller.accepted, time.perf_counter() - t0))
     return mesh, ch, rows
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cell-size", type=float, default=5.0)
-    ap.add_argument("--dt", type=float, default=1.0)
-    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--cell-size", type=float, default=CELL_SIZE)
+    ap.add_argument("--tolerance", type=float, default=TOLERANCE)
+    ap.add_argument("--end", type=float, default=END)
+    ap.add_argument("--scheme", choices=("bdf2", "bdf1"), default="bdf2")
     args = ap.parse_args(argv)
-    mesh, ch, rows = run(args.cell_size, args.dt, args.steps)
-    print(f"# PFHub BM1a on a Gmsh square, {mesh.n_cells} triangles, dt = {args.dt}")
-    print(f"{'t':>10s} {'F':>16s} {'sweeps':>7s} {'s/step':>8s}")
+    mesh, ch, rows = run(args.cell_size, args.tolerance, args.end, time_scheme=args.scheme)
+    print(f"# PFHub BM1b on a Gmsh square, {mesh.n_cells} triangles, {args.scheme}, tolerance {args.tolerance:g}")
+    print(f"{'t':>8s} {'F':>14s} {'steps':>6s} {'wall[s]':>8s}")
     for t, f, s, sec in rows:
-        print(f"{t:10.3f} {f:16.8f} {s:7d} {sec:8.3f}")
+        print(f"{t:8.1f} {f:14.6f} {s:6d} {sec:8.1f}")
     c = np.asarray(ch.n.value)
     print(f"# c in [{c.min():.4f}, {c.max():.4f}], mean {np.average(c, weights=mesh.cell_areas):.10f}")
 

@@ -20,7 +20,7 @@ from fipy_rafts import MeshSpec, build_mesh
 from fipy_rafts.kinetics import remodelling_jacobian
 from fipy_rafts.ligand import make_ligand
 from fipy_rafts.scene import LigandConfig, Physics
-from fipy_rafts.species import CahnHilliard, DoubleWell, SolverFailure, SpeciesSolver
+from fipy_rafts.species import CahnHilliard, ConvergenceError, DoubleWell, SolverFailure, SpeciesSolver
 
 J1_ZERO_1 = 3.831705970207512      # first zero of J1 = first nonzero zero of J0'
 J1_ZERO_2 = 7.015586669815619      # second zero of J1
@@ -389,8 +389,11 @@ def test_state_accept_reject_and_outputs():
 def test_generic_ch_square_energy_decreases_and_conserves():
     mesh = build_mesh(MeshSpec(shape="square", radius=1.0, cell_size=0.1))
     x, y = mesh.cell_centers.T
+    # backward Euler with Eyre's split: the free energy itself never increases (the BDF2 law is
+    # for a modified energy: tests/test_time_order.py)
     ch = CahnHilliard(mesh, mobility=1.0, well_height=1.0, gradient_coefficient=0.01,
-                      n0=0.5 + 0.05 * np.cos(np.pi * x) * np.cos(2 * np.pi * y), wells=(0.0, 1.0))
+                      n0=0.5 + 0.05 * np.cos(np.pi * x) * np.cos(2 * np.pi * y), wells=(0.0, 1.0),
+                      time_scheme="bdf1")
     mass0 = mesh.cell_areas @ ch.n.value
     for _ in range(10):
         info = ch.step(0.05, sweeps=10, tolerance=1e-10)
@@ -400,15 +403,43 @@ def test_generic_ch_square_energy_decreases_and_conserves():
     assert abs(mesh.cell_areas @ ch.n.value - mass0) < 1e-12 * mass0
 
 
-def test_pfhub_example_reference_number():
+def test_generic_ch_step_raises_when_sweeps_do_not_converge_and_restarts_exactly():
+    mesh = build_mesh(MeshSpec(shape="square", radius=1.0, cell_size=0.2))
+    x, y = mesh.cell_centers.T
+    n0 = 0.5 + 0.05 * np.cos(np.pi * x) * np.cos(2 * np.pi * y)
+
+    def make():
+        return CahnHilliard(mesh, mobility=1.0, well_height=1.0, gradient_coefficient=0.01, n0=n0)
+
+    ch = make()
+    with pytest.raises(ConvergenceError, match="did not converge"):
+        ch.step(0.5, sweeps=1, tolerance=1e-14)
+    assert ch.time == 0.0 and np.array_equal(ch.n.value, n0)        # nothing was accepted
+    ch.advance(0.3, 1e-4, dt_initial=0.01)
+    assert ch.time == 0.3                                            # exactly the target
+    saved = ch.state()
+    resumed = make()
+    resumed.set_state(saved)
+    for solver in (ch, resumed):                                     # BDF2 steps from the history
+        for _ in range(3):
+            solver.step(0.05)
+    np.testing.assert_array_equal(resumed.n.value, ch.n.value)
+    assert resumed.time == ch.time and resumed.history == ch.history
+
+
+def test_pfhub_example_meets_its_stated_accuracy():
+    # the example's default tolerance against a ten-times tighter run, on a coarse mesh to t = 100
     path = Path(__file__).resolve().parents[1] / "runs" / "example_cahn_hilliard.py"
     spec = importlib.util.spec_from_file_location("example_cahn_hilliard", path)
     example = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(example)
-    mesh, ch, rows = example.run(cell_size=10.0, dt=1.0, steps=20)
+    mesh, ch, rows = example.run(cell_size=10.0, end=100.0)
     assert mesh.n_cells == 942
-    assert rows[0][1] == pytest.approx(319.04005845, rel=1e-9)   # PFHub BM1: F(0) ≈ 319
-    assert rows[-1][1] == pytest.approx(245.22617908, rel=1e-6)
+    assert rows[0][1] == pytest.approx(319.04005845, rel=1e-9)   # PFHub BM1: F(0) ≈ 319 (the initial field)
+    _, _, tight = example.run(cell_size=10.0, end=100.0, tolerance=0.1 * example.TOLERANCE)
+    assert [r[0] for r in rows] == [0.0, 1.0, 10.0, 100.0]         # output times hit exactly
+    for (t, f, _, _), (_, f_tight, _, _) in zip(rows, tight):
+        assert abs(f / f_tight - 1) < 1e-2, (t, f, f_tight)
 
 
 def test_from_scene_uses_initial_state_and_noise():
