@@ -2,6 +2,7 @@
 
     fipy-rafts run SCENE [--set section.key=value ...] [--output DIR] [--restart]
     fipy-rafts analyze SCENE [--set ...] [--json] [--relation full|model]
+    fipy-rafts sweep STUDY [--workers N] [--scheduler ADDRESS] [--output DIR] [--set ...]
     fipy-rafts show-defaults
     fipy-rafts scenes
 
@@ -86,6 +87,19 @@ def _parser() -> argparse.ArgumentParser:
                    help="solver whose finest run is the reference")
     c.add_argument("--solvers", nargs="+", default=["staggered", "monolithic"])
     c.add_argument("--output", help="folder for the table and plot (default: results/<name>-compare)")
+    w = sub.add_parser("sweep", help="run a study (runs over scene values and seeds) on dask, resumable",
+                       description="Run every run of a study file not already completed; write summary.csv "
+                                   "and the study figure.  STUDY is a path or the name of a study in "
+                                   "runs/studies/ or runs/paper/.")
+    w.add_argument("study", help="study TOML file or name of a study in runs/studies/ or runs/paper/")
+    w.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of a local dask cluster, one thread each (default: the number "
+                        "of cores; 0: every run in this process)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="address of a running dask scheduler, e.g. "
+                   "tcp://host:8786 (a dask-jobqueue cluster); --workers is then ignored")
+    w.add_argument("--output", help="sweep folder (default: <output.directory>/<study name>)")
+    w.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene value in every run, e.g. --set mesh.cell_size='0.5 um'")
     sub.add_parser("show-defaults", help="every scene key with its default and meaning")
     sub.add_parser("scenes", help="list the scenes in runs/")
     return p
@@ -110,6 +124,23 @@ def main(argv=None) -> int:
         if args.command == "scenes":
             print(_scenes_epilog())
             return 0
+        if args.command == "sweep":
+            from .study import find_study, load_study
+            from .sweep import run_study
+            if args.workers is not None and args.workers < 0:
+                raise SceneError(f"--workers {args.workers}: must be >= 0")
+            study = load_study(find_study(args.study, [runs_dir() / "studies", runs_dir() / "paper"]),
+                               args.overrides)
+            result = run_study(study, args.output, workers=args.workers, scheduler=args.scheduler)
+            resumed = sum(r.resumed for r in result.records)
+            print(f"{len(result.records)} runs: {result.count('completed')} completed ({resumed} earlier), "
+                  f"{result.count('stopped')} stopped, {result.count('failed')} failed")
+            for r in result.records:
+                if r.status != "completed":
+                    print(f"  {r.status} {r.run.label}: {r.diagnosis}")
+            print(f"summary in {result.summary_path}" +
+                  (f", figure {result.figure_path}" if result.figure_path else ""))
+            return 0 if result.count("completed") == len(result.records) else 3
         scene = load_scene(resolve_scene_path(args.scene), args.overrides)
         if args.command == "analyze":
             from .stability import analyze_scene, format_report

@@ -5,6 +5,8 @@
   finite-volume cell value) and a colour bar with units.
 - :func:`plot_timeseries`: the observables of ``timeseries.csv`` against time.
 - :func:`plot_mesh_quality`: the triangulation and its angle histogram.
+- :func:`plot_study`: summary observables of a study against a varied key,
+  one line per value of the other keys (mean over seeds, seeds as dots).
 
 Figures are built on :class:`matplotlib.figure.Figure` (no pyplot state, no GUI)
 and written atomically (:func:`fipy_rafts.output.atomic_path`).
@@ -19,8 +21,9 @@ from typing import Mapping
 import numpy as np
 
 from .output import atomic_path, read_timeseries
+from .study import key_unit
 
-__all__ = ["plot_fields", "plot_timeseries", "plot_mesh_quality", "FIELD_LABELS"]
+__all__ = ["plot_fields", "plot_timeseries", "plot_mesh_quality", "plot_study", "FIELD_LABELS"]
 
 #: name -> (label, display unit, factor from internal to display unit, colormap)
 FIELD_LABELS = {
@@ -165,6 +168,102 @@ def plot_mesh_quality(mesh, path, title: str = "", dpi: int = 110):
     if text:
         a3.text(0.0, 0.98, text, transform=a3.transAxes, va="top", fontsize=8, family="monospace")
     a3.set_axis_off()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _key_label(key: str) -> str:
+    unit = key_unit(key) if "." in key else ""
+    return f"{key} ({unit})" if unit else key
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, float) and math.isfinite(v)
+
+
+def plot_study(rows, spec, path, title: str = "", dpi: int = 110):
+    """Summary observables of a study against one key: one panel per observable.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The rows of a sweep's ``summary.csv`` (:func:`fipy_rafts.sweep.read_summary`);
+        only rows with status ``completed`` are drawn.
+    spec : FigureSpec
+        ``x`` (a study key, ``seed``, or an observable), ``y`` (observables, one
+        panel each; absent ones are skipped), ``lines`` (study keys whose value
+        combinations make separate lines), ``log_x`` (None: log when x is
+        positive and spans more than a factor 100).
+    path : path-like
+        PNG file.
+
+    Returns
+    -------
+    Path or None
+        None when there is nothing to draw (no completed run, or none of the
+        observables).
+
+    Notes
+    -----
+    With ``x`` a study key, each line joins the mean over the runs that share
+    its x value (the seeds of an ensemble), and each run is a dot.  With ``x``
+    an observable, each run is a marker.  Non-numeric x values (choices) are
+    placed in order of appearance.
+    """
+    rows = [r for r in rows if r.get("status") == "completed"]
+    ys = [y for y in spec.y if any(_is_real(r.get(y)) for r in rows)]
+    if not rows or not ys:
+        return None
+    xs = [r.get(spec.x) for r in rows]
+    numeric = all(_is_real(x) for x in xs)
+    categories = list(dict.fromkeys(map(str, xs)))
+    position = (lambda v: v) if numeric else (lambda v: float(categories.index(str(v))))
+    log_x = spec.log_x
+    if log_x is None:
+        log_x = numeric and min(xs) > 0 and max(xs) > 100 * min(xs)
+    joined = "." in spec.x or spec.x == "seed"
+
+    groups: dict[tuple, list] = {}
+    for r in rows:
+        groups.setdefault(tuple(r.get(k) for k in spec.lines), []).append(r)
+
+    def group_label(values):
+        parts = []
+        for k, v in zip(spec.lines, values):
+            unit = key_unit(k)
+            shown = f"{v:.4g}" if _is_real(v) else str(v)
+            parts.append(f"{k.split('.')[-1]} = {shown} {unit}".strip())
+        return ", ".join(parts)
+
+    fig = _figure(figsize=(4.6 * len(ys), 3.8), dpi=dpi)
+    axes = fig.subplots(1, len(ys), squeeze=False)[0]
+    for ax, y in zip(axes, ys):
+        for i, (values, members) in enumerate(groups.items()):
+            color = f"C{i % 10}"
+            px = np.array([position(r.get(spec.x)) for r in members])
+            py = np.array([r.get(y) if _is_real(r.get(y)) else math.nan for r in members])
+            label = group_label(values) or None
+            if joined:
+                ux = np.unique(px)
+                mean = np.array([np.nanmean(py[px == u]) if np.isfinite(py[px == u]).any() else math.nan
+                                 for u in ux])
+                ax.plot(ux, mean, "o-", color=color, label=label, lw=1.4, ms=4)
+                if len(ux) < len(px):
+                    ax.plot(px, py, ".", color=color, alpha=0.45, ms=5)
+            else:
+                ax.plot(px, py, "o", color=color, label=label, ms=5)
+        ax.set_xlabel(_key_label(spec.x))
+        ax.set_ylabel(y)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        if log_x:
+            ax.set_xscale("log")
+        if not numeric:
+            ax.set_xticks(range(len(categories)), categories, rotation=30, fontsize=8)
+        ax.grid(alpha=0.3)
+        if len(groups) > 1:
+            ax.legend(fontsize=7, loc="best")
     if title:
         fig.suptitle(title)
     fig.tight_layout()

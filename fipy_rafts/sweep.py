@@ -1,0 +1,352 @@
+"""Running a study (:mod:`fipy_rafts.study`): one task per run, in this process or on dask.distributed.
+
+Layout of a sweep's output folder::
+
+    <output>/study.toml         the study file as given
+    <output>/runs/<label>/      one run folder per run (simulation.run_scene: provenance, series, figures)
+    <output>/summary.csv        one row per run: label, study keys, case, seed, status, resumed,
+                                wall time, every summary observable of run_scene, diagnosis, folder
+    <output>/study.png          the study figure (plots.plot_study)
+
+Executors
+    ``workers = 0``: every run in this process, one after the other (tests,
+    debugging).  ``workers = N > 0``: a :class:`distributed.LocalCluster` of
+    N worker processes with one thread each; OMP_NUM_THREADS=1 (and the
+    MKL/OpenBLAS equivalents) and MPLBACKEND=Agg are set before each worker
+    process starts.  ``scheduler = ADDRESS``: the workers of an existing
+    dask scheduler (a cluster started with dask-jobqueue, ``dask scheduler``
+    and ``dask worker``, ...), which must start with the same environment
+    variables.
+
+Resuming
+    A run whose folder holds a provenance record with status ``completed`` and
+    the run's scene hash (:func:`fipy_rafts.output.scene_hash`) is not run again;
+    its summary is read from that record.  A spatial run of the same scene cut
+    short (status ``interrupted``, or ``running`` after a killed worker or job)
+    restarts from its checkpoint.  Any other run (never started, stopped,
+    failed, or written for another scene) runs from the start.  One sweep at a
+    time per output folder.
+
+Failures
+    :class:`simulation.RunStopped` gives status ``stopped``; any other exception
+    gives ``failed``, with the traceback in ``<run>/error.txt`` and the
+    diagnosis in the run's provenance; a lost worker gives ``failed`` too.
+    A failed run never stops the others.
+
+Progress is logged after every finished run: runs done, failed, running,
+skipped, and an ETA from the mean wall time per finished run.  The summary is
+rewritten (atomically) after every finished run.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import io
+import json
+import logging
+import math
+import os
+import shutil
+import time
+import traceback
+from pathlib import Path
+
+from .output import RunDirectory, atomic_write_text
+from .plots import plot_study
+from .simulation import RunStopped, run_scene
+from .study import Study, StudyRun, default_output
+
+log = logging.getLogger(__name__)
+
+__all__ = ["run_study", "execute_run", "SweepResult", "RunRecord", "summary_columns", "read_summary",
+           "WORKER_ENVIRONMENT"]
+
+#: environment of every worker process (set before it starts, so numpy's BLAS sees it)
+WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                      "MPLBACKEND": "Agg"}
+#: provenance states of a run cut short (Ctrl-C, a killed worker or job) that resume from the checkpoint
+RESUMABLE = ("interrupted", "running")
+#: summary columns that come before the study keys and after them, before the observables
+_LEADING = ("run",)
+_STATUS = ("status", "resumed", "wall_time_s")
+_TRAILING = ("diagnosis", "folder")
+
+
+@dataclasses.dataclass
+class RunRecord:
+    """The outcome of one run: status ``completed``, ``stopped`` or ``failed``."""
+    run: StudyRun
+    status: str
+    wall_time_s: float
+    summary: dict
+    diagnosis: str = ""
+    resumed: bool = False
+    environment: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """What :func:`run_study` returns: one record per run, in study order, and the files written."""
+    study: Study
+    output: Path
+    records: list
+    summary_path: Path
+    figure_path: Path | None
+
+    def count(self, status: str) -> int:
+        return sum(r.status == status for r in self.records)
+
+
+# ------------------------------------------------------------------ one run (on a worker)
+def execute_run(scene, folder, restart: bool = False) -> dict:
+    """Run one scene into ``folder`` and return a plain record (status, wall time, summary, diagnosis).
+
+    ``restart`` resumes from the folder's checkpoint (``run_scene(..., restart=True)``).
+
+    Never raises for a failed run: :class:`RunStopped` gives ``stopped``, any
+    other exception ``failed`` (traceback in ``error.txt``, diagnosis in the
+    provenance when the run got far enough to write one).
+    """
+    os.environ["MPLBACKEND"] = "Agg"
+    folder = Path(folder)
+    environment = {k: os.environ.get(k) for k in WORKER_ENVIRONMENT}
+    environment["pid"] = os.getpid()
+    t0 = time.perf_counter()
+    try:
+        summary = run_scene(scene, folder, restart=restart)
+    except RunStopped as exc:
+        return {"status": "stopped", "wall_time_s": time.perf_counter() - t0, "summary": {},
+                "diagnosis": str(exc), "environment": environment}
+    except Exception as exc:  # any failure of one run is recorded, the sweep goes on
+        wall = time.perf_counter() - t0
+        diagnosis = f"{type(exc).__name__}: {exc}"
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(folder / "error.txt", traceback.format_exc())
+        if (folder / RunDirectory.PROVENANCE).is_file():
+            RunDirectory(folder).finish(wall, "failed", diagnosis)
+        log.error("run %s failed: %s", folder.name, diagnosis)
+        return {"status": "failed", "wall_time_s": wall, "summary": {}, "diagnosis": diagnosis,
+                "environment": environment}
+    # the run's own wall time (as in its provenance), so a resumed row reads the same
+    wall = float(summary.get("wall_time_s", time.perf_counter() - t0))
+    return {"status": "completed", "wall_time_s": wall, "summary": summary, "diagnosis": "",
+            "environment": environment}
+
+
+def _earlier_run(run: StudyRun, folder: Path) -> tuple[RunRecord | None, bool]:
+    """What an earlier sweep left in ``folder`` for this run's scene.
+
+    Returns ``(record, restart)``: the record of a completed run (not to be run
+    again), or None and whether to restart from the folder's checkpoint (a
+    spatial run of the same scene cut short with status in :data:`RESUMABLE`).
+    """
+    path = folder / RunDirectory.PROVENANCE
+    if not path.is_file():
+        return None, False
+    try:
+        prov = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None, False
+    if prov.get("scene_sha256") != run.scene_sha256:
+        return None, False
+    session = prov.get("session", {})
+    if session.get("status") == "completed":
+        return RunRecord(run=run, status="completed", wall_time_s=float(session.get("wall_time_s") or math.nan),
+                         summary=dict(prov.get("summary", {})), resumed=True), False
+    restart = (session.get("status") in RESUMABLE and run.scene.scene.model != "well-mixed"
+               and (folder / "checkpoint.npz").is_file())
+    return None, restart
+
+
+# ------------------------------------------------------------------ executors
+def _in_process(tasks):
+    for run, folder, restart in tasks:
+        yield run, execute_run(run.scene, folder, restart)
+
+
+@contextlib.contextmanager
+def _dask_client(workers: int | None, scheduler: str | None):
+    # distributed is imported only for a dask sweep: the in-process path and the
+    # package's other commands do not pay for its import
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler) as client:
+            yield client
+        return
+    environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENVIRONMENT}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+    with cluster, Client(cluster) as client:
+        yield client
+
+
+def _on_dask(tasks, client, progress):
+    from distributed import as_completed
+
+    futures = {client.submit(execute_run, run.scene, str(folder), restart, pure=False): run
+               for run, folder, restart in tasks}
+    progress.threads = max(sum(client.nthreads().values()), 1)
+    log.info("dask: %d runs on %d worker threads (scheduler %s)", len(futures), progress.threads,
+             client.scheduler.address)
+    for future in as_completed(futures):
+        run = futures[future]
+        try:
+            result = future.result()
+        except Exception as exc:  # the worker died (killed, out of memory): the others go on
+            result = {"status": "failed", "wall_time_s": math.nan, "summary": {},
+                      "diagnosis": f"worker lost: {type(exc).__name__}: {exc}", "environment": {}}
+        future.release()
+        yield run, result
+
+
+class _Progress:
+    """Counts and ETA of the runs of one sweep."""
+
+    def __init__(self, total: int, skipped: int, threads: int):
+        self.total, self.skipped, self.threads = total, skipped, threads
+        self.done = self.failed = 0
+        self.t0 = time.perf_counter()
+
+    def update(self, record: RunRecord):
+        if record.status == "completed":
+            self.done += 1
+        else:
+            self.failed += 1
+        finished = self.done + self.failed
+        remaining = self.total - finished
+        elapsed = time.perf_counter() - self.t0
+        eta = elapsed / finished * remaining if finished else math.nan
+        log.info("%s %s (%.1f s)%s | done %d, failed %d, running %d, waiting %d, skipped %d | ETA %s",
+                 record.run.label, record.status, record.wall_time_s,
+                 f": {record.diagnosis}" if record.diagnosis else "", self.done, self.failed,
+                 min(self.threads, remaining), max(remaining - self.threads, 0), self.skipped,
+                 f"{eta:.0f} s" if math.isfinite(eta) else "-")
+
+
+# ------------------------------------------------------------------ summary
+def summary_columns(study: Study, records) -> list[str]:
+    """Run label, study keys, case, seed, status, then every summary observable (first-seen order)."""
+    cols = list(_LEADING) + list(study.keys) + (["case"] if study.has_cases else []) + ["seed"] + list(_STATUS)
+    observables = {}
+    for rec in records:
+        for k, v in rec.summary.items():
+            if k not in cols and (v is None or isinstance(v, (int, float, str, bool))):
+                observables.setdefault(k, None)
+    return cols + [k for k in observables if k not in cols] + list(_TRAILING)
+
+
+def _cell(value):
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, float):
+        return repr(value)
+    return value
+
+
+def _write_summary(study: Study, records, path: Path, output: Path):
+    cols = summary_columns(study, records)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(cols)
+    for rec in records:
+        row = {**rec.summary, **rec.run.values, "run": rec.run.label, "case": rec.run.case, "seed": rec.run.seed,
+               "status": rec.status, "resumed": rec.resumed, "wall_time_s": rec.wall_time_s,
+               "diagnosis": rec.diagnosis, "folder": os.path.relpath(_run_folder(output, rec.run), output)}
+        writer.writerow([_cell(row.get(c)) for c in cols])
+    atomic_write_text(path, buf.getvalue())
+
+
+def read_summary(path) -> list[dict]:
+    """Rows of a ``summary.csv``: numbers as float ("nan" as NaN), empty cells as None, others as strings."""
+    rows = []
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            rows.append({k: _parse_cell(v) for k, v in row.items()})
+    return rows
+
+
+def _parse_cell(text: str):
+    if text == "":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _run_folder(output: Path, run: StudyRun) -> Path:
+    return output / "runs" / run.label
+
+
+# ------------------------------------------------------------------ the sweep
+def run_study(study: Study, output=None, workers: int | None = None, scheduler: str | None = None,
+              figure: bool = True) -> SweepResult:
+    """Run every run of ``study`` not already completed, and write the summary and the figure.
+
+    Parameters
+    ----------
+    study : Study
+    output : path-like, optional
+        Sweep folder (default :func:`fipy_rafts.study.default_output`).
+    workers : int, optional
+        0: in this process.  N > 0: a LocalCluster of N single-threaded
+        worker processes.  None: N = the number of cores.  Ignored with
+        ``scheduler``.
+    scheduler : str, optional
+        Address of a running dask scheduler (``tcp://host:8786``).
+    figure : bool
+        Write ``study.png`` (:func:`fipy_rafts.plots.plot_study`).
+    """
+    output = Path(output) if output is not None else default_output(study)
+    output.mkdir(parents=True, exist_ok=True)
+    if study.path.is_file():
+        shutil.copyfile(study.path, output / "study.toml")
+    summary_path = output / "summary.csv"
+    records: dict[str, RunRecord] = {}
+    tasks = []
+    for run in study.runs:
+        folder = _run_folder(output, run)
+        earlier, restart = _earlier_run(run, folder)
+        if earlier is not None:
+            records[run.label] = earlier
+        else:
+            tasks.append((run, folder, restart))
+    log.info("study %s: %d runs, %d completed earlier, %d to run (%d from a checkpoint), into %s", study.name,
+             len(study.runs), len(records), len(tasks), sum(t[2] for t in tasks), output)
+
+    def ordered():
+        return [records[r.label] for r in study.runs if r.label in records]
+
+    if tasks:
+        if workers is None and scheduler is None:
+            workers = os.cpu_count() or 1
+        progress = _Progress(len(tasks), len(records), threads=1)
+        with contextlib.ExitStack() as stack:
+            if scheduler or workers:
+                client = stack.enter_context(_dask_client(workers, scheduler))
+                results = _on_dask(tasks, client, progress)
+            else:
+                results = _in_process(tasks)
+            for run, result in results:
+                rec = RunRecord(run=run, status=result["status"], wall_time_s=result["wall_time_s"],
+                                summary=dict(result["summary"]), diagnosis=result["diagnosis"],
+                                environment=dict(result["environment"]))
+                records[run.label] = rec
+                progress.update(rec)
+                _write_summary(study, ordered(), summary_path, output)
+    final = ordered()
+    _write_summary(study, final, summary_path, output)
+    figure_path = None
+    if figure:
+        figure_path = plot_study(read_summary(summary_path), study.figure, output / "study.png", title=study.name)
+    n_ok = sum(r.status == "completed" for r in final)
+    log.info("study %s: %d completed (%d earlier), %d not; summary %s", study.name, n_ok,
+             sum(r.resumed for r in final), len(final) - n_ok, summary_path)
+    return SweepResult(study=study, output=output, records=final, summary_path=summary_path,
+                       figure_path=figure_path)
