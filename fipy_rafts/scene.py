@@ -175,8 +175,8 @@ class TimeConfig:
     dt_min: float = _f(1e-7, "time", "smallest step; reaching it stops the run", _positive)
     dt_max: float = _f(20.0, "time", "largest step", _positive)
     adaptive: bool = _f(True, "bool", "adapt the step to the error estimate")
-    scheme: str = _f("bdf1", "choice", "time integrator of the coupled step: bdf1 (backward Euler) or "
-                     "variable-step bdf2 (second order; the first step is bdf1)", choices=("bdf1", "bdf2"))
+    scheme: str = _f("bdf2", "choice", "time integrator of the coupled step: variable-step bdf2 (second "
+                     "order; the first step is bdf1) or bdf1 (backward Euler)", choices=("bdf1", "bdf2"))
     tolerance: float = _f(1e-3, "", "local error tolerance of the adaptive step", _positive)
     error_norm: str = _f("max", "choice", "norm of the local error estimate over the cells: max, or the "
                          "area-weighted root mean square", choices=("max", "rms"))

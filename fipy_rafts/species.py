@@ -19,66 +19,81 @@ mechanics' latest iterate inside the stepper's coupling loop.
 
 Unknowns and equations
 ----------------------
-Each species is solved as a coupled FiPy pair :math:`(n_i, \psi_i)` with :math:`\psi_i = K_r \mu_i`
-(two second-order equations joined with ``&``; FiPy cannot couple a fourth-order term):
+Each species is solved as a coupled pair :math:`(n_i, \psi_i)` with :math:`\psi_i = K_r \mu_i`
+(two second-order equations; FiPy cannot couple a fourth-order term).  With the BDF formula of the
+step (:mod:`fipy_rafts.bdf`: :math:`\dot n \approx (a_0 n + a_1 n^{old} + a_2 n^{older})/\Delta t`,
+backward Euler :math:`a_0 = 1, a_1 = -1, a_2 = 0`, or variable-step BDF2):
 
 .. math::
 
-    \frac{n_i - n_i^{old}}{\Delta t} = \nabla\cdot(M_i \nabla \psi_i) + r_i\, n_i + S_i,
+    \frac{a_0 (n_i - n_i^{old})}{\Delta t} - \frac{a_2 (n_i^{old} - n_i^{older})}{\Delta t}
+        = \nabla\cdot(M_i \nabla \psi_i) + r_i\, n_i + S_i,
     \qquad
-    \frac{\psi_i}{K_r} = -w_i(\varphi-1) + [f']_{\Delta t}(n_i) - \gamma \nabla^2 n_i .
+    \frac{\psi_i}{K_r} = -w_i(\varphi-1) + [f']_{\Delta t}(n_i) - \gamma \nabla^2 n_i
 
-Because the flux is written on ψ, the "morphotaxis" part :math:`L\mu\nabla K_r` of
-:math:`L\nabla(K_r\mu)` is included exactly, and no-flux (zero normal gradient of n and ψ, FiPy's
-default on exterior faces) is the paper's condition: with :math:`\partial_\nu n_i = 0` also
-:math:`\partial_\nu K_r = 0`, so :math:`\partial_\nu\psi = K_r \partial_\nu\mu`.
-:math:`1/K_r = (1 + (r-1)(\xi+\zeta))/(1 + (r-1)s^0)` is linear in the fractions and enters as an
-``ImplicitSourceTerm`` on ψ with a positive coefficient (FiPy keeps it implicit).
-:math:`M_i = L_i` (default) or the degenerate option :math:`M_i = L_i \max(n(1-n), 0)` evaluated at the
-arithmetic face mean of the latest iterate (``mobility_law="degenerate"``; not the paper's model).
+(the left side is the BDF rate, since :math:`a_0 + a_1 + a_2 = 0`).  Because the flux is written on
+ψ, the "morphotaxis" part :math:`L\mu\nabla K_r` of :math:`L\nabla(K_r\mu)` is included exactly, and
+no-flux (zero normal gradient of n and ψ, FiPy's default on exterior faces) is the paper's
+condition: with :math:`\partial_\nu n_i = 0` also :math:`\partial_\nu K_r = 0`, so
+:math:`\partial_\nu\psi = K_r \partial_\nu\mu`.  :math:`1/K_r = (1 + (r-1)(\xi+\zeta))/(1 + (r-1)s^0)`
+is linear in the fractions and enters as an ``ImplicitSourceTerm`` on ψ with a positive coefficient
+(FiPy keeps it implicit).  :math:`M_i = L_i` (default) or the degenerate option
+:math:`M_i = L_i \max(n(1-n), 0)` evaluated at the arithmetic face mean of the latest iterate
+(``mobility_law="degenerate"``; not the paper's model).
 
 Reactions: :math:`\Gamma_i = r_i n_i` with :math:`r_\xi = \alpha - \delta_\xi - \beta_{\xi\zeta}\zeta`,
-:math:`r_\zeta = -\delta_\zeta + \beta_{\zeta\xi}\xi` as an ``ImplicitSourceTerm(r_i)``: FiPy treats it
-implicitly in the cells where :math:`r_i < 0` (decay, where that stabilises) and moves it to the right
-hand side, evaluated at the latest iterate, where :math:`r_i > 0`.  The other species enters through its
-latest iterate (block Gauss–Seidel, ξ then ζ).  Once the sweeps have converged the reactions are
-fully implicit (backward Euler for θ = 1, the trapezoidal rule for θ = 1/2, see below).
+:math:`r_\zeta = -\delta_\zeta + \beta_{\zeta\xi}\xi` as an ``ImplicitSourceTerm(r_i)``: implicit in
+the cells where :math:`r_i < 0` (decay, where that stabilises) and on the right-hand side, evaluated
+at the latest iterate, where :math:`r_i > 0` (FiPy's rule).  The other species enters through its
+latest iterate (block Gauss–Seidel, ξ then ζ), and α at the new time.  Once the sweeps have converged
+the reactions and the ligand source are fully implicit, so they have the order of the BDF formula.
 
-All coefficients (1/K_r, r_i, the split parts of f′, −w_i(φ − 1), sources) are FiPy CellVariables
-whose values are set from numpy before each sweep; the equations are built once.
+Assembly (``assembly``)
+-----------------------
+The terms above are written once as FiPy terms (``TransientTerm``, ``DiffusionTerm``,
+``ImplicitSourceTerm``) driven through coefficient variables: they are the definition of the
+discretisation.  The default ``assembly="fast"`` computes the same coefficients in numpy and writes
+them into the fixed sparsity pattern of :class:`fipy_rafts.pair_system.PairSystem` (nested-dissection
+order, SuperLU with diagonal pivots); ``assembly="fipy"`` sweeps the FiPy terms.  Both give the same
+matrix and right-hand side to round-off (tests/test_pair_system.py).
 
-Time levels of the transport and reactions (``theta``)
------------------------------------------------------
-The n-equation is a θ-scheme,
+Time levels of the transport and reactions (``theta``, backward Euler only)
+-------------------------------------------------------------------------
+With θ < 1 the n-equation is a θ-scheme,
 :math:`(n - n^{old})/\Delta t = \theta F(n, \psi) + (1-\theta) F(n^{old}, \psi^{old}) + S_i` with
 :math:`F = \nabla\cdot(M\nabla\psi) + r n`: θ = 1 (default) is backward Euler; θ = 1/2 is the
-trapezoidal rule, second order for the kinetics (the old part uses α at the old time, stored at
+trapezoidal rule for the kinetics (the old part uses α at the old time, stored at
 :meth:`SpeciesSolver.accept`).  The ψ-equation always holds at the new time.  θ = 1/2 is *not*
-L-stable and the concave part of f′ below stays first order, so it is meant for accuracy studies of
-the kinetics (the well-mixed check uses θ = 1/2 plus Richardson extrapolation, fourth order).
+L-stable and the concave part of f′ stays first order, so it is meant for accuracy studies of the
+kinetics; second order in time for everything is BDF2.
 
 Time discretisation of the double well (``scheme``)
 ---------------------------------------------------
 Write :math:`m = n - c`, :math:`c = (a+b)/2`, :math:`d = (b-a)/2`, so
 :math:`f = h(m^2 - d^2)^2 = f_c + f_e` with the convex part :math:`f_c = h(m^4 + d^4)` and the
-concave part :math:`f_e = -2 h d^2 m^2`.
+concave part :math:`f_e = -2 h d^2 m^2`.  :math:`\tilde n` is the explicit value at the new time of
+the step's order: :math:`n^{old}` (BDF1), :math:`n^{old} + \omega (n^{old} - n^{older})` (BDF2,
+ω the step ratio).
 
-``"convex-split"`` (default; Eyre's splitting)
-    :math:`[f'] = f_c'(n^{new}) + f_e'(n^{old})`, :math:`f_c' = 4hm^3`, :math:`f_e' = -4hd^2 m`.
+``"convex-split"`` (default)
+    :math:`[f'] = f_c'(n^{new}) + f_e'(\tilde n)`, :math:`f_c' = 4hm^3`, :math:`f_e' = -4hd^2 m`.
     The implicit cubic is linearised by Newton about the latest iterate :math:`n^*`:
-    :math:`f_c'(n) \approx f_c'(n^*) + f_c''(n^*)(n - n^*)`, :math:`f_c'' = 12hm^2 \ge 0`, an
-    ``ImplicitSourceTerm`` whose sign strengthens the diagonal (FiPy keeps it implicit).
-    Converged sweeps give Eyre's scheme, which for constant mobility, :math:`K_r \equiv 1` and fixed
-    φ is unconditionally energy stable for the discrete energy below, i.e. stable for any Δt
-    (checked with Δt = 100× the fastest growth time).  A single sweep is the linearised splitting.
+    :math:`f_c'(n) \approx f_c'(n^*) + f_c''(n^*)(n - n^*)`, :math:`f_c'' = 12hm^2 \ge 0`, a source
+    whose sign strengthens the diagonal.  With BDF1 this is Eyre's scheme: for constant mobility,
+    :math:`K_r \equiv 1` and fixed φ the free energy below never increases, for any Δt.  With BDF2
+    it is the second-order convex splitting of Yan, Chen, Wang & Wise (Commun. Comput. Phys. 23,
+    2018, 572–602) without their Douglas–Dupont term; its energy law is for the modified energy
+    :math:`\tilde E = E(n^{k+1}) + \|n^{k+1}-n^k\|^2_{H^{-1}}/(4\Delta t) + (4hd^2/2)\|n^{k+1}-n^k\|^2`:
+    measured non-increasing at Δt = 1–1000× the fastest growth time, while E itself rose by at
+    most 1e-4 E_0 (100×) and 2e-3 E_0 (10×) within a step (tests/test_time_order.py).
 ``"stabilized"``
-    :math:`[f'] = f'(n^{old}) + S (n - n^{old})` with :math:`S \ge 0` (default :math:`S = 4hd^2`, the
-    largest concave curvature :math:`|\min f''|`); linear in n, one solve per step when nothing else is
-    lagged.  Energy stability is proved only for S ≥ max|f''|/2 over the range of n (f'' is unbounded
-    for the quartic), so this is a measured, not a proved, property here (stable at Δt = 100× the
-    fastest growth time in the tests).
+    :math:`[f'] = f'(\tilde n) + S (n - \tilde n)` with :math:`S \ge 0`: linear in n.  Default
+    :math:`S = 4hd^2` (the largest concave curvature) for BDF1 steps and :math:`S = 8hd^2`
+    (:math:`\max f''` over [a, b]) for BDF2 steps, where 4hd² diverged at Δt = 100× the fastest
+    growth time.  Energy stability is measured, not proved (f″ is unbounded for the quartic): the
+    BDF2 modified energy above (with S in place of 4hd²) is non-increasing at 100× in the tests.
 ``"explicit"``
-    :math:`[f'] = f'(n^{old})`: only for comparisons (it blows up for Δt above the growth time).
+    :math:`[f'] = f'(\tilde n)`: only for comparisons (it blows up for Δt above the growth time).
 
 Discrete free energy and diagnostics
 ------------------------------------
@@ -96,19 +111,20 @@ centres).  The coupling term has :math:`-w_i(\varphi-1)` as its variation in :ma
 
 Linear solver
 -------------
-``linear_solver="lu"`` (default): scipy sparse LU through a subclass of
+The fast assembly solves with :class:`fipy_rafts.pair_system.PairSystem`.  The FiPy path
+(``assembly="fipy"``) uses ``linear_solver="lu"``: scipy sparse LU through a subclass of
 ``fipy.solvers.scipy.LinearLUSolver`` that factorises and solves on *every* call (FiPy's own
 ``_solve_`` returns the initial guess unsolved when its residual is below 1e-5 of a scale, which
-inside sweeps left errors of ~1e-6 relative), plus one refinement step.  ``"gmres"``: scipy GMRES
+inside sweeps left errors of ~1e-6 relative), plus one refinement step; or ``"gmres"``: scipy GMRES
 with a Jacobi preconditioner, ``criterion="RHS"``, tolerance 1e-13 and a convergence check that raises
-:class:`SolverFailure` (FiPy's default tolerance accepts wrong answers on these systems,
-FIPY_NOTES.md); tested against LU.
+:class:`SolverFailure` (FiPy's default tolerance accepts wrong answers on these systems); tested
+against LU.  ``linear_solver="gmres"`` implies the FiPy path.
 
 Generic mode
 ------------
 :class:`CahnHilliard` runs a plain single-species problem (user mobility, well height and minima,
-gradient coefficient; no reactions, no K_r, no coupling) on any mesh, with the free energy after every
-step, for validation against community benchmarks.
+gradient coefficient; no reactions, no K_r, no coupling) on any mesh with the same schemes, fixed or
+adaptive steps, and the free energy after every step, for validation against community benchmarks.
 """
 from __future__ import annotations
 

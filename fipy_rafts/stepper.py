@@ -44,9 +44,9 @@ are O(1)) is, for a step of order p taken after the accepted values y_n, y_{n−
 err = ‖LTE‖/tolerance in the max norm or (``time.error_norm = "rms"``) the area-weighted root mean
 square ‖e‖ = (Σ_c A_c e_c² / Σ_c A_c)^½ over the three fields.  A step with err > 1 is rejected and
 retried at Δt · clip(0.9 err^(−1/(q+1)), 0.2, 2) (q the order of the estimate); a failed step is
-retried at Δt/4; an accepted step proposes the next Δt by the same rule, capped by the step-ratio
-limit 2 (:data:`fipy_rafts.bdf.MAX_STEP_RATIO`: BDF2 is zero-stable for ratios below 1 + √2),
-``dt_max`` and the growth-rate limit (:class:`fipy_rafts.stability.GrowthRateLimit`).  A rejected or
+retried at Δt/4; an accepted step proposes the next Δt by the same rule (without growth right
+after a rejection), capped by the step-ratio limit 2 (:data:`fipy_rafts.bdf.MAX_STEP_RATIO`: BDF2
+is zero-stable for ratios below 1 + √2), ``dt_max`` and the growth-rate limit (:class:`fipy_rafts.stability.GrowthRateLimit`).  A rejected or
 failed step is retried with the same history (variable-step BDF2 stays valid for any smaller ratio),
 so only the first step of a run (or of a restart without history) is first order.  Output times
 are hit exactly; a step that would leave less than itself before an output time is halved instead
@@ -359,7 +359,9 @@ class StepController:
             solver.accept(dt, self._landing(solver, dt, target))
             self.accepted += 1
             self._record(solver.state_vector(), dt)
-            self.dt = self.next_dt(dt, err, q) if self.adaptive else self.dt
+            if self.adaptive:
+                # no growth right after a rejection (Hairer, Norsett & Wanner, Solving ODEs I, II.4)
+                self.dt = min(self.next_dt(dt, err, q), dt) if rejected else self.next_dt(dt, err, q)
             return self._after_accept(solver, info, dt, err, rejected)
 
     def _check_ranges(self, solver):

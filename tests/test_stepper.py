@@ -39,7 +39,8 @@ def test_coupled_homogeneous_matches_well_mixed():
     mesh = build_mesh(MeshSpec(cell_size=1.5))
     runs = []
     for dt in (8.0, 4.0, 2.0):
-        sim = run_fixed(small_scene(**dict(common, time={"end": end, "adaptive": False, "dt_initial": dt})), mesh)
+        sim = run_fixed(small_scene(**dict(common, time={"end": end, "adaptive": False, "dt_initial": dt,
+                                                         "scheme": "bdf1"})), mesh)
         f = sim.fields()
         assert np.ptp(f["xi"]) < 1e-10 and np.ptp(f["J0"]) < 1e-8  # stays uniform
         runs.append(np.array([f["xi"].mean(), f["zeta"].mean(), f["J0"].mean()]))
