@@ -1,0 +1,292 @@
+"""Sparse direct solves behind one interface: ``DirectSolver.factorize(A)`` then ``solve(b)``.
+
+A solver is meant for a sequence of matrices with one sparsity pattern and
+changing values (Newton Jacobians, the species blocks of successive sweeps).
+Everything that depends on the pattern only is computed at the first
+factorisation of a pattern and reused while the pattern stays the same:
+
+* the fill-reducing ordering and the index map that writes ``A.data`` into
+  the permuted matrix (a gather, no sparse re-indexing per factorisation);
+* with PARDISO, the symbolic analysis (phase 11); later factorisations run the
+  numerical phase 22 only.
+
+Backends
+--------
+``"superlu"`` (scipy, always available)
+    ``scipy.sparse.linalg.splu`` of the permuted matrix with
+    ``permc_spec="NATURAL"``.  The ordering is one of
+
+    * ``"mmd"``: minimum degree on Aᵀ + A, symmetric permutation, SuperLU's
+      symmetric mode (diagonal pivots preferred, threshold
+      ``diag_pivot_thresh``);
+    * ``"colamd"``: COLAMD column ordering, partial pivoting (threshold 1);
+    * ``"natural"``: no permutation, symmetric mode;
+    * an integer array ``order`` (new → old) or a callable ``order(A)``
+      returning one: the symmetric permutation A[order][:, order] (for example
+      a geometric nested dissection), symmetric mode.
+
+    "mmd" and "colamd" are computed by SuperLU at the first factorisation of a
+    pattern (its ``perm_c``) and then applied as a fixed permutation.
+``"pardiso"`` (optional: ``pip install .[pardiso]``, Intel MKL through pypardiso)
+    Real nonsymmetric PARDISO (mtype 11) with its own METIS nested-dissection
+    ordering, weighted matching and scaling (MKL defaults), computed in the
+    analysis phase once per pattern; ``ordering`` and ``diag_pivot_thresh``
+    do not apply.  PARDISO replaces tiny pivots by ±1e-13·‖A‖ instead of
+    pivoting across supernodes; after such a perturbation its solves apply two
+    steps of iterative refinement (iparm 8 = 0), otherwise none.
+``"auto"``
+    PARDISO when pypardiso imports, else SuperLU.
+
+Accuracy
+--------
+``solve`` applies ``refine`` steps of iterative refinement with the matrix
+that was factorised, x ← x + LU⁻¹(b − A x), and raises
+:class:`DirectSolverError` when the solution is not finite (a singular or
+overflowing factorisation is never returned as a solution).
+
+One live factorisation per solver: ``factorize`` replaces the previous one
+(hold two solvers to keep two factors).
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DirectSolver", "DirectSolverError", "pardiso_available", "BACKENDS"]
+
+BACKENDS = ("auto", "superlu", "pardiso")
+
+try:  # optional extra: pip install .[pardiso]
+    import pypardiso as _pypardiso
+except ImportError:  # pragma: no cover - depends on the environment
+    _pypardiso = None
+
+
+def pardiso_available() -> bool:
+    """True when the optional PARDISO backend (pypardiso + MKL) can be used."""
+    return _pypardiso is not None
+
+
+class DirectSolverError(RuntimeError):
+    """A factorisation or solve failed (singular matrix, PARDISO error, non-finite solution)."""
+
+
+class _Pattern:
+    """Pattern-dependent data of one sparsity pattern (ordering, permutation gather)."""
+
+    def __init__(self, A, fmt):
+        self.fmt = fmt
+        self.shape = A.shape
+        self.indptr = A.indptr.copy()
+        self.indices = A.indices.copy()
+        self.order = None          # new -> old (symmetric) or column order, None: identity
+        self.gather = None         # A.data[gather] = data of the permuted CSC matrix
+        self.p_indptr = self.p_indices = None
+        self.symmetric_mode = True
+        self.pardiso = None        # analysed pypardiso solver
+
+    def matches(self, A, fmt):
+        if fmt != self.fmt or A.shape != self.shape:
+            return False
+        if A.indptr is self.indptr and A.indices is self.indices:
+            return True
+        return np.array_equal(A.indptr, self.indptr) and np.array_equal(A.indices, self.indices)
+
+    def set_permutation(self, order, symmetric):
+        """Fix the permutation (new → old indices; rows and columns, or columns only) and its gather."""
+        n = self.shape[0]
+        self.order = None if order is None else np.asarray(order, dtype=np.int64)
+        self.symmetric_mode = symmetric
+        nnz = len(self.indices)
+        cls = sp.csc_matrix if self.fmt == "csc" else sp.csr_matrix
+        marker = cls((np.arange(1, nnz + 1, dtype=np.float64), self.indices, self.indptr), shape=self.shape)
+        if self.order is not None:
+            if len(self.order) != n or not np.array_equal(np.sort(self.order), np.arange(n)):
+                raise ValueError("ordering is not a permutation of the unknowns")
+            marker = marker[self.order][:, self.order] if symmetric else marker[:, self.order]
+        marker = marker.tocsc()
+        marker.sort_indices()
+        self.gather = marker.data.astype(np.int64) - 1
+        self.p_indptr, self.p_indices = marker.indptr, marker.indices
+
+
+class DirectSolver:
+    """LU factorisation and solves for a sequence of same-pattern sparse matrices.
+
+    Parameters
+    ----------
+    ordering : {"mmd", "colamd", "natural"}, array or callable
+        Fill-reducing ordering of the SuperLU backend (module docstring); computed once per pattern.
+    backend : {"auto", "superlu", "pardiso"}
+    diag_pivot_thresh : float
+        SuperLU's threshold for keeping a diagonal pivot in symmetric mode (0: always the
+        diagonal, the fill of the symbolic ordering; raise it for matrices with weak diagonals).
+    refine : int
+        Iterative-refinement steps per solve.
+
+    Attributes
+    ----------
+    backend : str
+        The backend in use ("superlu" or "pardiso").
+    stats : dict
+        Counts (analyses, factorizations, solves) and seconds (analysis, factor, solve).
+    """
+
+    def __init__(self, ordering="mmd", *, backend="auto", diag_pivot_thresh=0.0, refine=1):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "auto":
+            backend = "pardiso" if pardiso_available() else "superlu"
+        if backend == "pardiso" and not pardiso_available():
+            raise ValueError("backend 'pardiso' needs pypardiso (pip install .[pardiso])")
+        if isinstance(ordering, str) and ordering not in ("mmd", "colamd", "natural"):
+            raise ValueError(f"ordering must be 'mmd', 'colamd', 'natural', an array or a callable, got {ordering!r}")
+        self.backend = backend
+        self.ordering = ordering
+        self.diag_pivot_thresh = float(diag_pivot_thresh)
+        self.refine = int(refine)
+        self._pattern = None
+        self._A = None
+        self._lu = None
+        self.stats = {"analyses": 0, "factorizations": 0, "solves": 0,
+                      "analysis_seconds": 0.0, "factor_seconds": 0.0, "solve_seconds": 0.0}
+
+    # ------------------------------------------------------------------ factorisation
+    @property
+    def factorized(self) -> bool:
+        return self._A is not None
+
+    @property
+    def fill(self) -> int:
+        """Non-zeros of the factors (L + U), or −1 when the backend does not report it."""
+        if self._lu is None:
+            return -1
+        if self.backend == "superlu":
+            return int(self._lu.L.nnz + self._lu.U.nnz)
+        return int(self._pattern.pardiso.get_iparm(18))
+
+    def factorize(self, A) -> "DirectSolver":
+        """Factorise the square sparse matrix A (CSR or CSC; other formats are converted)."""
+        if not sp.issparse(A) or A.format not in ("csr", "csc"):
+            A = sp.csc_matrix(A)
+        if A.shape[0] != A.shape[1]:
+            raise ValueError(f"matrix must be square, got {A.shape}")
+        if not A.has_sorted_indices:
+            A = A.copy()
+            A.sort_indices()
+        A = A.astype(np.float64, copy=False)
+        tic = time.perf_counter()
+        if self._pattern is None or not self._pattern.matches(A, A.format):
+            self.release()
+            self._pattern = _Pattern(A, A.format)
+            try:
+                self._analyse(A)
+            except RuntimeError as exc:
+                self._pattern = None
+                raise DirectSolverError(f"{self.backend} analysis failed: {exc}") from exc
+            self.stats["analyses"] += 1
+            self.stats["analysis_seconds"] += time.perf_counter() - tic
+            tic = time.perf_counter()
+        self._lu = None
+        self._A = None
+        try:
+            if self.backend == "superlu":
+                self._lu = self._superlu(A)
+            else:
+                self._lu = self._pardiso_factor(A)
+        except RuntimeError as exc:
+            raise DirectSolverError(f"{self.backend} factorisation failed: {exc}") from exc
+        self._A = A
+        self.stats["factorizations"] += 1
+        self.stats["factor_seconds"] += time.perf_counter() - tic
+        return self
+
+    def _analyse(self, A):
+        pat = self._pattern
+        if self.backend == "pardiso":
+            pat.pardiso = _pypardiso.PyPardisoSolver(mtype=11)
+            self._pardiso_call(pat.pardiso, A, np.zeros((A.shape[0], 1)), 11)
+            # the analysis filled in MKL's defaults; iterative refinement only after perturbed
+            # pivots (MKL's default is two steps on every solve, which triples the solve cost)
+            pat.pardiso.set_iparm(8, 0)
+            return
+        ordering = self.ordering
+        if isinstance(ordering, str) and ordering in ("mmd", "colamd"):
+            symmetric = ordering == "mmd"
+            lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A" if symmetric else "COLAMD",
+                           diag_pivot_thresh=self.diag_pivot_thresh if symmetric else 1.0,
+                           options=dict(SymmetricMode=symmetric))
+            pat.set_permutation(np.argsort(lu.perm_c), symmetric)
+        elif isinstance(ordering, str):      # natural
+            pat.set_permutation(None, True)
+        else:
+            order = ordering(A) if callable(ordering) else ordering
+            pat.set_permutation(order, True)
+
+    def _superlu(self, A):
+        pat = self._pattern
+        B = sp.csc_matrix((A.data[pat.gather], pat.p_indices, pat.p_indptr), shape=A.shape)
+        if pat.symmetric_mode:
+            return spla.splu(B, permc_spec="NATURAL", diag_pivot_thresh=self.diag_pivot_thresh,
+                             options=dict(SymmetricMode=True))
+        return spla.splu(B, permc_spec="NATURAL", diag_pivot_thresh=1.0)
+
+    @staticmethod
+    def _pardiso_call(solver, A, b, phase):
+        solver._check_A(A)          # CSR, or CSC as the transposed CSR (PARDISO solves Aᵀ then)
+        solver.set_phase(phase)
+        try:
+            return solver._call_pardiso(A, np.asfortranarray(b))   # PARDISO reads b column-major
+        except _pypardiso.pardiso_wrapper.PyPardisoError as exc:
+            raise DirectSolverError(f"PARDISO phase {phase} failed: {exc}") from exc
+
+    def _pardiso_factor(self, A):
+        solver = self._pattern.pardiso
+        self._pardiso_call(solver, A, np.zeros((A.shape[0], 1)), 22)
+        perturbed = int(solver.get_iparm(14))
+        if perturbed:
+            log.debug("PARDISO perturbed %d pivots", perturbed)
+        return solver
+
+    def release(self):
+        """Drop the factorisation and the pattern data (PARDISO's memory included)."""
+        if self._pattern is not None and self._pattern.pardiso is not None:
+            self._pattern.pardiso.free_memory(everything=True)
+        self._pattern = self._lu = self._A = None
+
+    # ------------------------------------------------------------------ solves
+    def _apply(self, b):
+        """One application of the factors (no refinement)."""
+        pat = self._pattern
+        if self.backend == "pardiso":
+            return self._pardiso_call(self._lu, self._A, np.asarray(b, dtype=np.float64), 33)
+        if pat.order is None:
+            return self._lu.solve(b)
+        if pat.symmetric_mode:
+            y = self._lu.solve(b[pat.order])
+        else:
+            y = self._lu.solve(b)
+        x = np.empty_like(y)
+        x[pat.order] = y
+        return x
+
+    def solve(self, b):
+        """x = A⁻¹ b for the last factorised A; b of shape (n,) or (n, k)."""
+        if not self.factorized:
+            raise DirectSolverError("solve called before factorize")
+        tic = time.perf_counter()
+        b = np.asarray(b, dtype=np.float64)
+        x = self._apply(b)
+        for _ in range(self.refine):
+            x = x + self._apply(b - self._A @ x)
+        if not np.all(np.isfinite(x)):
+            raise DirectSolverError(f"non-finite solution ({self.backend}): singular or ill-conditioned matrix")
+        self.stats["solves"] += 1
+        self.stats["solve_seconds"] += time.perf_counter() - tic
+        return x
