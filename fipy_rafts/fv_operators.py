@@ -42,7 +42,8 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["FVGeometry", "fv_geometry", "cell_gradient_operators", "face_gradient_operators",
-           "face_normal_difference_operators", "rim_tangential_derivative"]
+           "face_normal_difference_operators", "rim_tangential_derivative", "nested_dissection_order",
+           "BlockProductPattern"]
 
 
 @dataclasses.dataclass
@@ -348,3 +349,94 @@ def face_interpolation_operator(geo: FVGeometry, cell_grad=None):
     sel_Q = sp.csr_matrix((np.ones(nf), (rows, Q)), shape=(nf, nc))
     interp = sp.diags(1.0 - alpha) @ sel_P + sp.diags(alpha) @ sel_Q
     return (interp + sp.diags(off[:, 0]) @ (interp @ gcx) + sp.diags(off[:, 1]) @ (interp @ gcy)).tocsr()
+
+
+class BlockProductPattern:
+    r"""Fixed-pattern assembly of a block matrix of weighted operator products.
+
+    For a left operator L (m × n_e), right operators R_0 … R_{s−1} (each n_e × n) and
+    coefficients c (n_e, k, k, s), the matrix A (k m × k n) has the blocks::
+
+        A_ij = Σ_l L diag(c[:, i, j, l]) R_l          (rows i m + r, columns j n + q)
+
+    (the flux Jacobian of a finite-volume balance: L the signed face–cell incidence, R_l the
+    face-gradient operators, c the tangent of the face flux).  The sparsity pattern, the union
+    of the patterns of L R_l, is the same in every block and is computed once, with a sparse
+    map S from the coefficients to the data of the pattern::
+
+        block data (nnz_b, k²) = S @ c′,   S[p, l n_e + e] = L[r_p, e] R_l[e, q_p]
+
+    (c′ the coefficients stacked as (s n_e, k²)).  :meth:`matrix` then costs one sparse–dense
+    product and one gather into the CSC arrays of A, which keep their identity between calls
+    (same ``indices``/``indptr`` objects) so that a direct solver recognises the pattern.
+
+    Attributes
+    ----------
+    shape : (k m, k n)
+    indptr, indices : the CSC pattern of A (sorted)
+    diagonal : (k m,) positions of the diagonal entries in the data array (m = n only; −1 where the
+        diagonal is not in the pattern)
+    block_pattern : (m, n) CSR matrix of ones, the pattern of each block
+    """
+
+    def __init__(self, L, R_list, n_blocks=2):
+        L = sp.csc_matrix(L)
+        L.sum_duplicates()
+        m, ne = L.shape
+        n = R_list[0].shape[1]
+        k = int(n_blocks)
+        keys, vals, cols = [], [], []
+        nL = np.diff(L.indptr)
+        for l, R in enumerate(R_list):
+            R = sp.csr_matrix(R)
+            R.sum_duplicates()
+            if R.shape != (ne, n):
+                raise ValueError(f"right operator {l} has shape {R.shape}, expected {(ne, n)}")
+            nR = np.diff(R.indptr)
+            count = nL * nR
+            e = np.repeat(np.arange(ne), count)
+            local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+            iL = L.indptr[e] + local // np.maximum(nR[e], 1)
+            iR = R.indptr[e] + local % np.maximum(nR[e], 1)
+            keys.append(L.indices[iL].astype(np.int64) * n + R.indices[iR])
+            vals.append(L.data[iL] * R.data[iR])
+            cols.append(l * ne + e)
+        keys = np.concatenate(keys)
+        pattern = np.unique(keys)
+        self._S = sp.csr_matrix((np.concatenate(vals), (np.searchsorted(pattern, keys), np.concatenate(cols))),
+                                shape=(len(pattern), len(R_list) * ne))
+        self._n_e, self._n_terms, self._k = ne, len(R_list), k
+        r, q = pattern // n, pattern % n
+        nb = len(pattern)
+        self.block_pattern = sp.csr_matrix((np.ones(nb), (r, q)), shape=(m, n))
+        # entries of the full matrix: block b = i k + j, entry p -> (i m + r_p, j n + q_p)
+        bi, bj = np.divmod(np.arange(k * k), k)
+        rows = (bi[None, :] * m + r[:, None]).ravel()        # layout (p, b): index p k² + b
+        colsf = (bj[None, :] * n + q[:, None]).ravel()
+        perm = np.lexsort((rows, colsf))                      # CSC order: by column, then row
+        self._gather = perm
+        self.shape = (k * m, k * n)
+        self.indices = rows[perm].astype(np.int32)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(colsf, minlength=k * n))]).astype(np.int32)
+        self.diagonal = -np.ones(min(self.shape), dtype=np.int64)
+        if m == n:
+            on_diag = np.flatnonzero(rows[perm] == colsf[perm])
+            self.diagonal[colsf[perm][on_diag]] = on_diag
+
+    @property
+    def nnz(self) -> int:
+        return len(self.indices)
+
+    def data(self, coefficients):
+        """The CSC data array of A for coefficients of shape (n_e, k, k, s)."""
+        c = np.asarray(coefficients, dtype=float)
+        ne, k, s = self._n_e, self._k, self._n_terms
+        if c.shape != (ne, k, k, s):
+            raise ValueError(f"coefficients have shape {c.shape}, expected {(ne, k, k, s)}")
+        stacked = np.moveaxis(c, 3, 0).reshape(s * ne, k * k)
+        return (self._S @ stacked).ravel()[self._gather]
+
+    def matrix(self, coefficients, data=None):
+        """A as a CSC matrix sharing this pattern's index arrays (``data`` overrides the values)."""
+        values = self.data(coefficients) if data is None else data
+        return sp.csc_matrix((values, self.indices, self.indptr), shape=self.shape, copy=False)

@@ -59,10 +59,14 @@ Discretisation (second order in u on Gmsh triangles, measured)
   hoop stretch of the polygonal rim, so that a homogeneous stretch is an
   exact discrete solution; pass ``radius`` to use a fixed R instead).
 * The residual is a vectorised numpy expression; the exact Jacobian is
-  assembled by the chain rule, J = 𝔻 · diag(∂(K|f|P0 N)/∂F) · 𝔾 (plus the
-  follower-traction derivative and the bordered constraint rows), with
+  the chain rule, J_ik = 𝔻 diag(∂(K|f|P0 N)_i/∂F_kl) 𝔾_l (plus the
+  follower-traction derivative; the constraint rows are bordered), with
   ∂P0/∂F derived analytically (neo-Hookean + W term + viscous term + η(tr C)
-  derivative; checked against finite differences in the tests).
+  derivative; checked against finite differences in the tests).  Its
+  sparsity pattern never changes: it is computed once, with the sparse map
+  from the per-face tangent coefficients to the CSC data
+  (:class:`~fipy_rafts.fv_operators.BlockProductPattern`), so that each
+  assembly is one sparse–dense product and one gather.
 
 Why scipy.sparse rather than FiPy terms: FiPy's ``DiffusionTerm`` has no
 second-order non-orthogonal correction for tensor/vector coefficients
@@ -75,16 +79,19 @@ and the Newton matrix is the exact Jacobian of the discrete residual.
 Solver
 ------
 Newton with the exact assembled Jacobian.  Linear systems: either a sparse LU
-of the bordered Jacobian (``scipy.sparse.linalg.splu`` on the pinned Jacobian
-plus a 6×6 Schur step for the multipliers, geometric nested-dissection
-ordering), or — default above 8000 cells — GMRES on the exact Jacobian
-preconditioned by the LU of the *compact* Jacobian (same tangent, two-point
-face gradients only: face-neighbour stencil, ≈4× less fill; the approach of
-Cardiff et al. 2025 for cell-centred FV solid mechanics, here with the exact
-rather than a finite-difference Jacobian-vector product), reused across
-iterations and time steps while it stays effective.  Backtracking line search on the
-residual norm (Armijo, step halving; steps that make any face J0 ≤ 0 are
-rejected).  Convergence: ‖R‖₂ ≤ tolerance · S with the force scale::
+of the bordered Jacobian (the pinned Jacobian factorised by
+:class:`~fipy_rafts.sparse_direct.DirectSolver` — SuperLU in the geometric
+nested-dissection order, or PARDISO when installed — with the pattern's
+ordering and symbolic analysis computed once and reused by every
+factorisation, plus a 6×6 Schur step for the multipliers), or — default above
+8000 cells — GMRES on the exact Jacobian preconditioned by the LU of the
+*compact* Jacobian (same tangent, two-point face gradients only:
+face-neighbour stencil, ≈4× less fill; the approach of Cardiff et al. 2025 for
+cell-centred FV solid mechanics, here with the exact rather than a
+finite-difference Jacobian-vector product), reused across iterations and time
+steps while it stays effective.  Backtracking line search on the residual norm
+(Armijo, step halving; steps that make any face J0 ≤ 0 are rejected).
+Convergence: ‖R‖₂ ≤ tolerance · S with the force scale::
 
     S = ‖(|W_f| + |p_o| + η_f |F_f − F_old,f|/dt) K_r,f |f|‖ + ‖b A‖ + ‖t_extra |b|‖ + 1e-6 G ‖K_r,f |f|‖
 
@@ -93,6 +100,22 @@ the viscous part is the viscous force of the current step; the last term an
 absolute floor), constraint rows included in R.  On failure
 :class:`MechanicsError` is raised with the residual history; an unconverged
 field is never returned as converged.
+
+Factor reuse (``jacobian_reuse=True``, LU): modified Newton.  The bordered LU
+of the last exact Jacobian is kept, across iterations and across solves with
+the same law, moduli and kind of step (elastic or viscous; W, K_r, dt and the
+state may differ).  Each iteration first tries x ← x − J̃⁻¹ R(x) with the kept
+factor J̃ (no line search) and accepts it only if ‖R‖ drops by the factor
+θ = ``reuse_contraction`` (or meets the tolerance); otherwise the step is
+discarded, the Jacobian is factorised at x and an exact damped Newton step is
+taken.  An accepted reused step also drops the kept factor when the steps
+still needed at its observed contraction would cost more than one
+factorisation (measured costs).  The stopping test is the same ‖R‖ ≤ tol · S,
+so a converged result is the same discrete solution as with exact Newton (to
+the tolerance); a rejected reuse costs one residual evaluation and one solve.
+Partial solves (``solve(..., max_iterations=k, require_convergence=False)``)
+return the iterate after k corrections with ``converged`` telling whether it
+meets the solver's tolerance, e.g. one cheap correction per coupling sweep.
 
 Cell outputs
 ------------
@@ -114,8 +137,9 @@ import scipy.sparse.linalg as spla
 
 from .wellmixed import homogeneous_stretch  # noqa: F401  (re-exported: the §9 root)
 
-from .fv_operators import (FVGeometry, face_gradient_operators, face_interpolation_operator,
+from .fv_operators import (BlockProductPattern, FVGeometry, face_gradient_operators, face_interpolation_operator,
                            face_normal_difference_operators, fv_geometry, nested_dissection_order)
+from .sparse_direct import BACKENDS, DirectSolver
 
 log = logging.getLogger(__name__)
 
@@ -177,8 +201,8 @@ def nominal_stress(F, G, W, eta=None, F_old=None, dt=None):
     return P
 
 
-def nominal_stress_and_tangent(F, G, W, law=None, F_old=None, dt=None):
-    """P0(F), A = ∂P0_ij/∂F_kl (shape (..., 2, 2, 2, 2)), η and tr C.
+def nominal_stress_and_tangent(F, G, W, law=None, F_old=None, dt=None, *, tangent=True):
+    """P0(F), A = ∂P0_ij/∂F_kl (shape (..., 2, 2, 2, 2); None unless ``tangent``), η and tr C.
 
     Elastic part (c = cof F = J F⁻ᵀ)::
 
@@ -190,15 +214,19 @@ def nominal_stress_and_tangent(F, G, W, law=None, F_old=None, dt=None):
 
         ∂L/∂F_kl = (E_kl/dt − L E_kl) F⁻¹,   ∂F⁻ᵀ/∂F_kl = −F⁻ᵀ E_lk F⁻ᵀ
         ∂η/∂F_kl = η′(tr C) (2 F_kl − 2 J⁻³ c_kl)
+
+    η is evaluated when a ``law`` is given, the viscous part when ``dt`` is given.
     """
     J = _det(F)
     c = _cof(F)
     Jb = J[..., None, None]
     Wb = np.asarray(W, dtype=float)[..., None, None]
     P = G * F + (-G * Jb ** -3 + Wb * Jb ** -2) * c
-    a1 = (3 * G * Jb ** -4 - 2 * Wb * Jb ** -3)[..., None, None]
-    a2 = (Wb * Jb ** -2 - G * Jb ** -3)[..., None, None]
-    A = G * _E + a1 * c[..., :, :, None, None] * c[..., None, None, :, :] + a2 * _DCOF
+    A = None
+    if tangent:
+        a1 = (3 * G * Jb ** -4 - 2 * Wb * Jb ** -3)[..., None, None]
+        a2 = (Wb * Jb ** -2 - G * Jb ** -3)[..., None, None]
+        A = G * _E + a1 * c[..., :, :, None, None] * c[..., None, None, :, :] + a2 * _DCOF
     trC = np.einsum("...ij,...ij->...", F, F) + J ** -2
     eta = None
     if law is not None:
@@ -206,24 +234,40 @@ def nominal_stress_and_tangent(F, G, W, law=None, F_old=None, dt=None):
     if dt is not None:
         Finv = np.swapaxes(c, -1, -2) / Jb
         FinvT = c / Jb
-        Fdot = (F - F_old) / dt
-        L = np.matmul(Fdot, Finv)
+        L = np.matmul((F - F_old) / dt, Finv)
         I2 = np.eye(2)
         M = 0.5 * (L + np.swapaxes(L, -1, -2)) + np.trace(L, axis1=-2, axis2=-1)[..., None, None] * I2
         MFt = np.matmul(M, FinvT)
         etab = eta[..., None, None]
         P = P + 2.0 * etab * MFt
-        deta = np.asarray(law.derivative(trC), dtype=float) * np.ones_like(J)
-        dtrC = 2.0 * F - 2.0 * Jb ** -3 * c
-        for k in range(2):
-            for l in range(2):
-                Ekl = _E[k, l]
-                dL = np.matmul(Ekl / dt - np.matmul(L, Ekl), Finv)
-                dM = 0.5 * (dL + np.swapaxes(dL, -1, -2)) + np.trace(dL, axis1=-2, axis2=-1)[..., None, None] * I2
-                dFinvT = -np.matmul(np.matmul(FinvT, Ekl.T), FinvT)
-                A[..., :, :, k, l] += 2.0 * etab * (np.matmul(dM, FinvT) + np.matmul(M, dFinvT)) \
-                    + 2.0 * (deta * dtrC[..., k, l])[..., None, None] * MFt
+        if tangent:
+            A += _viscous_tangent(L, M, MFt, Finv, FinvT, eta, law.derivative(trC), 2.0 * F - 2.0 * Jb ** -3 * c,
+                                  dt)
     return P, A, eta, trC
+
+
+def _viscous_tangent(L, M, MFt, Finv, FinvT, eta, deta, dtrC, dt):
+    """∂(2η M F⁻ᵀ)/∂F_kl, shape (..., 2, 2, 2, 2), for the formulas of :func:`nominal_stress_and_tangent`.
+
+    With E_kl the unit matrices (last two axes k, l)::
+
+        ∂L = (E_kl/dt − L E_kl) F⁻¹,   ∂M = sym ∂L + tr(∂L) I,   ∂F⁻ᵀ = −F⁻ᵀ E_lk F⁻ᵀ
+        ∂P_v = 2η (∂M F⁻ᵀ + M ∂F⁻ᵀ) + 2 η′ (∂tr C/∂F_kl) M F⁻ᵀ
+    """
+    # products written out as broadcasts over the axes (..., i, j, k, l)
+    # dL_ijkl = (δ_ik/dt − L_ik) Finv_lj
+    dL = (np.eye(2) / dt - L)[..., :, None, :, None] * FinvT[..., None, :, None, :]
+    dM = 0.5 * (dL + np.swapaxes(dL, -4, -3))
+    tr = dL[..., 0, 0, :, :] + dL[..., 1, 1, :, :]
+    dM[..., 0, 0, :, :] += tr
+    dM[..., 1, 1, :, :] += tr
+    # Σ_m dM_imkl FinvT_mj  −  (M F⁻ᵀ)_il FinvT_kj     (∂F⁻ᵀ_mj/∂F_kl = −FinvT_ml FinvT_kj)
+    term = (dM[..., :, 0, None, :, :] * FinvT[..., 0, None, :, None, None]
+            + dM[..., :, 1, None, :, :] * FinvT[..., 1, None, :, None, None]
+            - MFt[..., :, None, None, :] * Finv[..., None, :, :, None])
+    etab = np.asarray(eta)[..., None, None, None, None]
+    return 2.0 * etab * term + 2.0 * np.asarray(deta)[..., None, None, None, None] * (
+        MFt[..., :, :, None, None] * dtrC[..., None, None, :, :])
 
 
 # --------------------------------------------------------------------------- exact homogeneous states
@@ -283,7 +327,23 @@ class MechanicsResult:
     timings: dict = dataclasses.field(default_factory=dict)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Loads:
+    """Constants of one solve: face W (MPa), K_r,f |f| (µm), the rate's dt and F_old (None: elastic)."""
+    Wf: np.ndarray
+    scale: np.ndarray
+    dt: float
+    F_old: np.ndarray
+
+
 # --------------------------------------------------------------------------- bordered linear solve
+
+def pinned(J, pins):
+    """A = J + σ E Eᵀ and σ = mean |diag J| (E selects the ``pins``), as used by :class:`_BorderedLU`."""
+    sigma = float(np.abs(J.diagonal()).mean())
+    E = sp.csc_matrix((np.ones(len(pins)), (pins, np.arange(len(pins)))), shape=(J.shape[0], len(pins)))
+    return (J + sigma * (E @ E.T)).tocsc(), sigma
+
 
 class _BorderedLU:
     """Solve [[J, Cᵀ], [C, 0]] [dx; dλ] = [b1; b2] with one sparse LU of a pinned J.
@@ -296,55 +356,46 @@ class _BorderedLU:
     a 6×6 system for μ = Eᵀdx and dλ (exact algebra, no approximation)::
 
         dx = Y_b + σ Y_E μ − Y_C dλ,   μ = Eᵀ dx,   C dx = b2
+
+    Parameters
+    ----------
+    A : sparse (n, n)   the pinned matrix (see :func:`pinned`)
+    sigma : float
+    C : sparse (3, n)   constraint rows
+    pins : (3,) int
+    direct : DirectSolver   factorises A (its previous factorisation is replaced)
+    rhs : (n + 3,) array or None
+        A first right-hand side, solved together with E and Cᵀ (one multi-column solve);
+        its solution is ``self.solution``.
     """
 
-    def __init__(self, J, C, pins, ordering="symmetric", refine=True, perm=None):
-        n = J.shape[0]
-        self.refine = refine
-        self.perm = perm
-        diag = np.abs(J.diagonal())
-        self.sigma = sigma = float(diag.mean())
-        E = sp.csc_matrix((np.ones(3), (pins, np.arange(3))), shape=(n, 3))
-        A = (J + sigma * (E @ E.T)).tocsc()
-        self.A = A
-        if ordering == "nd":
-            # factor A[perm][:, perm] in the given (nested-dissection) order
-            self.lu = spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.1,
-                                options=dict(SymmetricMode=True))
-            self.inv = np.empty_like(perm)
-            self.inv[perm] = np.arange(n)
-        elif ordering == "symmetric":
-            self.lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
-                                options=dict(SymmetricMode=True))
-        else:
-            self.lu = spla.splu(A, permc_spec="COLAMD")
+    def __init__(self, A, sigma, C, pins, direct, rhs=None):
+        n = A.shape[0]
+        self.direct = direct.factorize(A)
+        self.sigma = sigma
         self.C = C
         self.pins = pins
-        self.YE = self._lu_solve(E.toarray())
-        self.YC = self._lu_solve(C.T.toarray())
+        columns = np.zeros((n, 6 if rhs is None else 7))
+        columns[pins, np.arange(3)] = 1.0
+        columns[:, 3:6] = C.T.toarray()
+        if rhs is not None:
+            columns[:, 6] = rhs[:n]
+        Y = self.direct.solve(columns)
+        self.YE, self.YC = Y[:, :3], Y[:, 3:6]
         M = np.zeros((6, 6))
         M[:3, :3] = np.eye(3) - sigma * self.YE[pins]
         M[:3, 3:] = self.YC[pins]
         M[3:, :3] = sigma * (C @ self.YE)
         M[3:, 3:] = -(C @ self.YC)
         self.M = M
-
-    def _lu_solve(self, b):
-        if self.perm is None:
-            return self.lu.solve(b)
-        return self.lu.solve(b[self.perm])[self.inv]
-
-    def _solveA(self, b):
-        y = self._lu_solve(b)
-        if self.refine:
-            # one step of iterative refinement (cheap: triangular solves)
-            y += self._lu_solve(b - self.A @ y)
-        return y
+        self.solution = None if rhs is None else self._combine(Y[:, 6], rhs[n:])
 
     def solve(self, rhs):
-        n = self.A.shape[0]
-        b1, b2 = rhs[:n], rhs[n:]
-        Yb = self._solveA(b1)
+        n = self.YE.shape[0]
+        return self._combine(self.direct.solve(rhs[:n]), rhs[n:])
+
+    def _combine(self, Yb, b2):
+        """[dx; dλ] from Y_b = A⁻¹ b1 and the constraint right-hand side b2."""
         rhs6 = np.concatenate([Yb[self.pins], b2 - self.C @ Yb])
         z = np.linalg.solve(self.M, rhs6)
         mu, dlam = z[:3], z[3:]
@@ -382,7 +433,8 @@ class MechanicsSolver:
         term min(1e-2, max(‖R‖/S, 0.1 tol S/‖R‖)).  The compact LU is kept across Newton iterations
         and solves (same dt and law) until GMRES needs more than ``krylov_refactor`` iterations; a
         GMRES failure refactors and retries, then falls back to the exact LU.  "auto": LU below
-        8000 cells, GMRES above.
+        8000 cells or with ``jacobian_reuse``, GMRES above (per Newton iteration the cheaper of the
+        two on single solves, ``runs/bench_mechanics.py``).
     krylov_refactor : int
     coefficient_interpolation : {"linear", "mean"}
         Face values of W and K_r: second-order linear reconstruction (default) or the mean of
@@ -391,16 +443,29 @@ class MechanicsSolver:
         If the direct Newton fails, retry with a Newton homotopy from the initial guess
         (R(x) − (1 − s) R(x0) = 0, s → 1 adaptively); iterations of all stages are counted.
     ordering : {"nd", "symmetric", "colamd"}
-        Sparse LU flavour: "nd" = geometric nested dissection of the points
-        (:func:`~fipy_rafts.fv_operators.nested_dissection_order`, both components of a point
-        together) in SuperLU symmetric mode; "symmetric" = SuperLU symmetric mode with MMD on
-        Aᵀ + A; both prefer diagonal pivots (threshold 0.1); "colamd" = COLAMD with partial pivoting.
+        Fill-reducing ordering of the SuperLU backend: "nd" = geometric nested dissection of the
+        points (:func:`~fipy_rafts.fv_operators.nested_dissection_order`, both components of a
+        point together), "symmetric" = minimum degree on Aᵀ + A, both in SuperLU's symmetric mode
+        (diagonal pivots preferred, threshold 0.1); "colamd" = COLAMD with partial pivoting.
+        Computed once (the Jacobian's pattern never changes).  PARDISO orders by itself.
+    direct_backend : {"auto", "superlu", "pardiso"}
+        Sparse LU backend (:class:`~fipy_rafts.sparse_direct.DirectSolver`; "auto": PARDISO when
+        the optional pypardiso is installed, else SuperLU).
+    jacobian_reuse : bool
+        Modified Newton with the last factorised Jacobian (module docstring, "Factor reuse"):
+        a step with the kept factor is accepted when it reduces ‖R‖ by ``reuse_contraction``,
+        otherwise the Jacobian is refactorised at the current iterate and an exact damped Newton
+        step is taken.  The kept factor lives across solves with the same law and the same kind
+        of step (elastic or viscous).  LU only.
+    reuse_contraction : float
+        θ in (0, 1): the residual reduction a reused-factor step must reach.
     """
 
     def __init__(self, mesh, shear_modulus, outer_pressure, viscosity_law=None, *, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
                  linear_solver="auto", ordering="nd", krylov_refactor=12, continuation=True,
-                 coefficient_interpolation="linear"):
+                 coefficient_interpolation="linear", direct_backend="auto", jacobian_reuse=False,
+                 reuse_contraction=0.5):
         self.mesh = mesh
         fmesh = getattr(mesh, "fipy", mesh)
         self.geo: FVGeometry = fv_geometry(fmesh)
@@ -412,21 +477,26 @@ class MechanicsSolver:
         self.max_iterations = int(max_iterations)
         if ordering not in ("nd", "symmetric", "colamd"):
             raise ValueError(f"ordering must be 'nd', 'symmetric' or 'colamd', got {ordering!r}")
-        self._perm = None
         self.ordering = ordering
         if linear_solver not in ("auto", "lu", "gmres"):
-            raise ValueError(f"linear_solver must be 'lu' or 'gmres', got {linear_solver!r}")
+            raise ValueError(f"linear_solver must be 'auto', 'lu' or 'gmres', got {linear_solver!r}")
         if linear_solver == "auto":
-            linear_solver = "lu" if g.n_cells < 8000 else "gmres"
+            linear_solver = "lu" if g.n_cells < 8000 or jacobian_reuse else "gmres"
         self.linear_solver = linear_solver
+        if direct_backend not in BACKENDS:
+            raise ValueError(f"direct_backend must be one of {BACKENDS}, got {direct_backend!r}")
+        if not 0.0 < reuse_contraction < 1.0:
+            raise ValueError(f"reuse_contraction must be in (0, 1), got {reuse_contraction}")
+        if jacobian_reuse and linear_solver == "gmres":
+            raise ValueError("jacobian_reuse needs linear_solver='lu' (GMRES reuses its own preconditioner)")
+        self.jacobian_reuse = bool(jacobian_reuse)
+        self.reuse_contraction = float(reuse_contraction)
         self.krylov_refactor = int(krylov_refactor)
         self.continuation = bool(continuation)
-        self._pre, self._pre_key, self._pre_stale = None, None, False
         self.body_force = None if body_force is None else np.asarray(body_force, dtype=float).reshape(g.n_cells, 2)
         self.boundary_traction = (None if boundary_traction is None
                                   else np.asarray(boundary_traction, dtype=float).reshape(g.n_boundary, 2))
         self.Gx, self.Gy = face_gradient_operators(g)
-        self._Gn = face_normal_difference_operators(g)
         if coefficient_interpolation not in ("linear", "mean"):
             raise ValueError(f"coefficient_interpolation must be 'linear' or 'mean', got {coefficient_interpolation!r}")
         self._face_interp = face_interpolation_operator(g) if coefficient_interpolation == "linear" else None
@@ -468,6 +538,14 @@ class MechanicsSolver:
         self._pins = np.array([a, npt + a, npt + b])
         self._cell_face_mean = sp.csr_matrix(
             (np.full(3 * nc, 1.0 / 3.0), (np.repeat(np.arange(nc), 3), g.cell_faces.ravel())), shape=(nc, nf))
+        # Jacobian patterns and direct solvers: built at the first Jacobian (the pattern never changes)
+        self._backend = direct_backend
+        self._patterns = {}
+        self._direct = {}
+        self._perm = None
+        self._kept = None          # (key, _BorderedLU) of the last exact Jacobian (jacobian_reuse)
+        self._factor_seconds = 0.0  # wall seconds of the last full factorisation (assembly included)
+        self._pre, self._pre_key, self._pre_stale = None, None, False
 
     # ------------------------------------------------------------------ pieces
     def _face_fields(self, W, Kr):
@@ -533,21 +611,40 @@ class MechanicsSolver:
             return x
         raise ValueError(f"cannot interpret a state of shape {arr.shape}")
 
-    def residual(self, x, W, Kr, dt=None, F_old=None, *, with_jacobian=False):
-        """Residual vector (cells x, rim x, cells y, rim y, constraints) and optionally its Jacobian."""
-        g = self.geo
-        nc, nb, npt = g.n_cells, g.n_boundary, g.n_points
+    # ------------------------------------------------------------------ residual and Jacobian
+    def _loads(self, W, Kr, dt, F_old):
+        """The per-solve constants: face W, K_r |f|, the rate's step and F_old."""
         Wf, Kf = self._face_fields(W, Kr)
+        return _Loads(Wf, Kf * self.geo.face_areas, dt, None if dt is None else F_old)
+
+    def residual(self, x, W, Kr, dt=None, F_old=None, *, with_jacobian=False):
+        """Residual vector (cells x, rim x, cells y, rim y, constraints) and optionally its Jacobian.
+
+        The Jacobian is ∂R/∂u without the constraint rows and columns (the bordered solve adds
+        them), a CSC matrix on [u_x points, u_y points] in the fixed pattern of
+        :class:`~fipy_rafts.fv_operators.BlockProductPattern`."""
+        r, info = self._evaluate(x, self._loads(W, Kr, dt, F_old), tangent=with_jacobian)
+        if r is None:
+            return None, None, None
+        if not with_jacobian:
+            return r, None, info
+        return r, self._pattern("full").matrix(info["coefficients"]), info
+
+    def _evaluate(self, x, loads, tangent):
+        """R(x) and the face state; with ``tangent`` also the Jacobian coefficients c (n_f + n_b, 2, 2, 3).
+
+        Returns (None, None) when some face has J0 ≤ 0."""
+        g = self.geo
+        nc, npt = g.n_cells, g.n_points
         F = self.face_F(x)
         J = _det(F)
         if np.any(J <= 0):
-            return None, None, None
-        Fo = None if dt is None else F_old
-        P, A, eta, trC = nominal_stress_and_tangent(F, self.G, Wf, self.law if dt is not None else None,
-                                                     Fo, dt)
-        N = g.face_normals
-        scale = Kf * g.face_areas
-        flux = scale[:, None] * np.einsum("fij,fj->fi", P, N)
+            return None, None
+        viscous = loads.dt is not None
+        P, A, eta, trC = nominal_stress_and_tangent(F, self.G, loads.Wf, self.law if viscous else None,
+                                                     loads.F_old, loads.dt, tangent=tangent)
+        scale = loads.scale
+        flux = scale[:, None] * np.einsum("fij,fj->fi", P, g.face_normals)
         u, ub, lam = self._unpack(x)
         bf = g.boundary_faces
         Nb = self.rim_normals
@@ -565,21 +662,34 @@ class MechanicsSolver:
         cells[:, 1] += lagr[npt:npt + nc]
         cons = self.C @ x[:2 * npt]
         r = np.concatenate([cells[:, 0], rim[:, 0], cells[:, 1], rim[:, 1], cons])
-        info = dict(F=F, J=J, P=P, eta=eta, trC=trC, force_scale=self._force_scale(F, Wf, scale, eta, dt, F_old),
-                    constraint=cons, dt=dt)
-        if not with_jacobian:
-            return r, None, info
-        # dflux_i/dH_kl = scale * A_ijkl N_j
-        B = scale[:, None, None, None] * np.einsum("fijkl,fj->fikl", A, N)
-        # rim: − |b| N_i dT/dH_kl,  dT/dF = −T/J cof(F)
-        cofb = _cof(F[bf])
-        Bb = B[bf] + (self.rim_lengths * T / Jb)[:, None, None, None] * Nb[:, :, None, None] * cofb[:, None, :, :]
-        dT_du = (self.rim_lengths * self.p_o / (self.rim_radius * Jb))[:, None] * Nb   # d T|b| / d ub_k
-        Juu = self._assemble(B, Bb, dT_du, (self.Gx, self.Gy))
-        if self.linear_solver == "gmres":
-            info["compact"] = self._assemble(B, Bb, dT_du, self._Gn)
-        # the bordered constraint rows/columns (C) are handled by _BorderedLU
-        return r, Juu, info
+        info = dict(F=F, J=J, P=P, eta=eta, trC=trC, constraint=cons, dt=loads.dt,
+                    force_scale=self._force_scale(F, loads.Wf, scale, eta, loads.dt, loads.F_old))
+        if tangent:
+            info["coefficients"] = self._coefficients(F, J, A, T, scale)
+        return r, info
+
+    def _coefficients(self, F, J, A, T, scale):
+        """Jacobian coefficients c[e, i, k, l] of :meth:`_pattern` (e: faces, then rim faces).
+
+        Faces (cell rows):  c[f, i, k, l] = ∂(K_r |f| P0 N)_i/∂F_kl = K_r,f |f| A_ijkl N_j   (l = x, y)
+        Rim faces (rim rows), adding the follower traction |b| T N with dT/dF = −(T/J) cof F and
+        dT/du_b,k = p_o N_k/(R J)::
+
+            c[b, i, k, l] = c[f_b, i, k, l] + |b| (T/J) N_i cof(F)_kl,   c[b, i, k, 2] = −|b| N_i p_o N_k/(R J)
+        """
+        g = self.geo
+        nf, nb = g.n_faces, g.n_boundary
+        bf = g.boundary_faces
+        Nb = self.rim_normals
+        B = scale[:, None, None, None] * np.einsum("fijkl,fj->fikl", A, g.face_normals)
+        Jb = J[bf]
+        c = np.zeros((nf + nb, 2, 2, 3))
+        c[:nf, :, :, :2] = B
+        c[nf:, :, :, :2] = B[bf] + ((self.rim_lengths * T / Jb)[:, None, None, None] * Nb[:, :, None, None]
+                                    * _cof(F[bf])[:, None, :, :])
+        dT_du = (self.rim_lengths * self.p_o / (self.rim_radius * Jb))[:, None] * Nb
+        c[nf:, :, :, 2] = -Nb[:, :, None] * dT_du[:, None, :]
+        return c
 
     def _force_scale(self, F, Wf, scale, eta, dt, F_old):
         """S = ‖(|W_f| + |p_o| + η_f |F_f − F_old,f|/dt) K_r,f |f|‖ + ‖b A‖ + ‖t_extra |b|‖ + 1e-6 G ‖K_r,f |f|‖."""
@@ -593,53 +703,89 @@ class MechanicsSolver:
             S += np.linalg.norm(self.boundary_traction * self.rim_lengths[:, None])
         return float(S + 1e-6 * self.G * np.linalg.norm(scale))
 
-    def _assemble(self, B, Bb, dT_du, Gl):
-        """J = [𝔻 diag(B) 𝔾 ; rim rows] for the face-gradient operators ``Gl`` (full or compact)."""
-        g = self.geo
-        nc, nb, npt = g.n_cells, g.n_boundary, g.n_points
-        Nb = self.rim_normals
-        rim_G = [self.sel_b @ G for G in Gl]
-        blocks = [[None, None], [None, None]]
-        for i in range(2):
-            for k in range(2):
-                face_op = sp.diags(B[:, i, k, 0]) @ Gl[0] + sp.diags(B[:, i, k, 1]) @ Gl[1]
-                rim_op = sp.diags(Bb[:, i, k, 0]) @ rim_G[0] + sp.diags(Bb[:, i, k, 1]) @ rim_G[1]
-                rim_op = rim_op + sp.csr_matrix((-Nb[:, i] * dT_du[:, k], (np.arange(nb), nc + np.arange(nb))),
-                                                shape=(nb, npt))
-                blocks[i][k] = sp.vstack([self.div @ face_op, rim_op])
-        return sp.bmat(blocks, format="csr")
+    def _pattern(self, kind):
+        """The fixed Jacobian pattern, "full" (face gradients 𝔾) or "compact" (two-point part only).
 
-    def _permutation(self, Jac):
-        """Nested-dissection order of the unknowns (computed once: the pattern never changes)."""
-        if self.ordering != "nd":
-            return None
+        J_ik = L diag(c_ik0) R_x + L diag(c_ik1) R_y + L diag(c_ik2) R_T over the faces followed by
+        the rim faces: L = [𝔻 0; 0 I] (cell divergence, rim rows), R_a = [𝔾_a; 𝔾_a on the rim faces],
+        R_T = [0; the rim point of each rim face] (the follower term's u_b dependence)."""
+        pattern = self._patterns.get(kind)
+        if pattern is None:
+            g = self.geo
+            nc, nb, nf, npt = g.n_cells, g.n_boundary, g.n_faces, g.n_points
+            Gl = (self.Gx, self.Gy) if kind == "full" else face_normal_difference_operators(g)
+            L = sp.block_diag([self.div, sp.identity(nb)], format="csc")
+            rim_point = sp.csr_matrix((np.ones(nb), (np.arange(nb), nc + np.arange(nb))), shape=(nb, npt))
+            R = [sp.vstack([G, self.sel_b @ G]) for G in Gl] + [sp.vstack([sp.csr_matrix((nf, npt)), rim_point])]
+            pattern = BlockProductPattern(L, R)
+            if np.any(pattern.diagonal < 0):
+                raise RuntimeError("Jacobian pattern lacks diagonal entries")
+            self._patterns[kind] = pattern
+        return pattern
+
+    def _nd_permutation(self):
+        """Nested-dissection order of the unknowns, both components of a point together (computed once)."""
         if self._perm is None:
+            graph = self._pattern("full").block_pattern
+            order = nested_dissection_order(self.geo.point_coordinates, graph + graph.T)
             npt = self.geo.n_points
-            a = abs(Jac).tocsr()
-            graph = a[:npt, :npt] + a[:npt, npt:] + a[npt:, :npt] + a[npt:, npt:]
-            graph = graph + graph.T
-            order = nested_dissection_order(self.geo.point_coordinates, graph)
             self._perm = np.stack([order, order + npt], axis=1).ravel()
         return self._perm
 
-    def _linear_solve(self, Jac, info, r, rel_residual, timings):
+    def _direct_solver(self, kind):
+        """The DirectSolver of the full or compact Jacobian (one each: both factors may be live)."""
+        solver = self._direct.get(kind)
+        if solver is None:
+            ordering = {"nd": self._nd_permutation, "symmetric": "mmd", "colamd": "colamd"}[self.ordering]
+            solver = DirectSolver(ordering() if callable(ordering) else ordering, backend=self._backend,
+                                  diag_pivot_thresh=0.1, refine=0)
+            self._direct[kind] = solver
+        return solver
+
+    @property
+    def direct_backend(self) -> str:
+        """The sparse LU backend in use ("superlu" or "pardiso")."""
+        return self._direct_solver("full").backend
+
+    def _bordered(self, info, kind, timings, rhs=None):
+        """Bordered LU of the pinned Jacobian (``kind`` "full" or "compact") at the state of ``info``
+        (with ``rhs``: its solution in ``.solution``, from the same multi-column solve)."""
+        tic = time.perf_counter()
+        pattern = self._pattern(kind)
+        data = pattern.data(info["coefficients"])
+        sigma = float(np.abs(data[pattern.diagonal]).mean())
+        data[pattern.diagonal[self._pins]] += sigma
+        A = pattern.matrix(None, data=data)
+        toc = time.perf_counter()
+        timings["assembly"] += toc - tic
+        lu = _BorderedLU(A, sigma, self.C, self._pins, self._direct_solver(kind), rhs=rhs)
+        timings["factor"] += time.perf_counter() - toc
+        timings["factorizations"] += 1
+        if kind == "full":
+            self._factor_seconds = time.perf_counter() - tic
+        return lu
+
+    def _reuse_key(self, dt):
+        """Kept factors are reused for the same law, moduli and kind of step (elastic or viscous)."""
+        return (dt is None, id(self.law), self.G, self.p_o)
+
+    # ------------------------------------------------------------------ linear solves
+    def _linear_solve(self, info, r, rel_residual, timings):
         """Newton step: bordered sparse LU, or GMRES on the exact Jacobian preconditioned by the
         bordered LU of the compact (two-point, face-neighbour) Jacobian."""
-        tic = time.perf_counter()
         if self.linear_solver == "lu":
-            lu = _BorderedLU(Jac, self.C, self._pins, self.ordering, perm=self._permutation(Jac))
-            timings["factor"] += time.perf_counter() - tic
-            tic = time.perf_counter()
-            dx = -lu.solve(r)
-            timings["solve"] += time.perf_counter() - tic
-            return dx
+            lu = self._bordered(info, "full", timings, rhs=r)
+            if self.jacobian_reuse:
+                self._kept = (self._reuse_key(info["dt"]), lu)
+            return -lu.solution
         key = (dt_key := info.get("dt"), id(self.law) if dt_key is not None else None)
         if self._pre is None or self._pre_key != key or self._pre_stale:
-            self._pre = _BorderedLU(info["compact"], self.C, self._pins, self.ordering, refine=False,
-                                    perm=self._permutation(Jac))
+            self._pre = self._bordered(info, "compact", timings)
             self._pre_key, self._pre_stale = key, False
             timings["preconditioner_factorisations"] = timings.get("preconditioner_factorisations", 0) + 1
-        timings["factor"] += time.perf_counter() - tic
+        tic = time.perf_counter()
+        Jac = self._pattern("full").matrix(info["coefficients"])
+        timings["assembly"] += time.perf_counter() - tic
         n = Jac.shape[0]
         C = self.C
 
@@ -672,35 +818,64 @@ class MechanicsSolver:
             if ok:
                 return dx
             if attempt == 0:
-                tic = time.perf_counter()
-                self._pre = _BorderedLU(info["compact"], self.C, self._pins, self.ordering, refine=False,
-                                        perm=self._permutation(Jac))
+                self._pre = self._bordered(info, "compact", timings)
                 self._pre_key, self._pre_stale = key, False
-                timings["factor"] += time.perf_counter() - tic
         log.warning("GMRES did not reach rtol %.1e (true %.1e after %d its, code %d): direct LU for this step",
                     rtol, true, count[0], code)
-        tic = time.perf_counter()
-        lu = _BorderedLU(Jac, self.C, self._pins, self.ordering, perm=self._permutation(Jac))
-        dx = -lu.solve(r)
-        timings["factor"] += time.perf_counter() - tic
-        return dx
+        return -self._bordered(info, "full", timings, rhs=r).solution
 
     # ------------------------------------------------------------------ Newton
-    def _newton(self, x, W, Kr, dt, F_old, timings, shift=None, tolerance=None, max_iterations=None):
-        """Damped Newton on R(x) − shift = 0; returns (x, info, iterations, history) or raises."""
+    def _reused_step(self, x, r, loads, evaluate, tolerance, timings):
+        """One modified-Newton step with the kept factor: (x, r, info, norm) if it contracts enough, else None.
+
+        A step is accepted when ‖R_new‖ ≤ θ ‖R‖ (θ = ``reuse_contraction``) or R_new meets the
+        tolerance.  After an accepted step the kept factor is dropped (the next iteration refactors)
+        when the steps still needed at the observed contraction ρ, log(tol S/‖R_new‖)/log ρ, would
+        cost more than one factorisation (both costs as measured in this solver)."""
+        if self._kept is None or self._kept[0] != self._reuse_key(loads.dt):
+            return None
+        tic = time.perf_counter()
+        dx = -self._kept[1].solve(r)
+        timings["solve"] += time.perf_counter() - tic
+        timings["reused_steps"] += 1
+        if np.all(np.isfinite(dx)):
+            r_try, info_try = evaluate(x + dx, False)
+            if r_try is not None:
+                scale = info_try["force_scale"]
+                r_new = np.linalg.norm(r_try)
+                rho = r_new / np.linalg.norm(r)
+                if rho <= self.reuse_contraction or r_new <= tolerance * scale:
+                    step_seconds = time.perf_counter() - tic
+                    if r_new > tolerance * scale and rho > 0.0:
+                        remaining = np.log(tolerance * scale / r_new) / np.log(rho)
+                        if remaining * step_seconds > self._factor_seconds:
+                            self._kept = None
+                    return x + dx, r_try, info_try, r_new / scale
+        timings["rejected_reuse"] += 1
+        self._kept = None
+        return None
+
+    def _newton(self, x, loads, timings, shift=None, tolerance=None, max_iterations=None,
+                require_convergence=True):
+        """Damped Newton on R(x) − shift = 0; returns (x, info, iterations, history) or raises.
+
+        With ``require_convergence=False`` reaching ``max_iterations`` returns the last iterate."""
         tolerance = self.tolerance if tolerance is None else tolerance
         max_iterations = self.max_iterations if max_iterations is None else max_iterations
         history = []
+        # exact Newton: trial points carry the tangent (the accepted one is the next linearisation);
+        # with reuse the tangent is computed only when a factorisation needs it
+        trial_tangent = not self.jacobian_reuse
 
-        def evaluate(xv, jac):
+        def evaluate(xv, tangent):
             tic = time.perf_counter()
-            rv, Jv, iv = self.residual(xv, W, Kr, dt, F_old, with_jacobian=jac)
+            rv, iv = self._evaluate(xv, loads, tangent)
             timings["assembly"] += time.perf_counter() - tic
             if rv is not None and shift is not None:
                 rv = rv - shift
-            return rv, Jv, iv
+            return rv, iv
 
-        r, Jac, info = evaluate(x, True)
+        r, info = evaluate(x, trial_tangent)
         if r is None:
             raise MechanicsError("initial guess has J0 <= 0 on some face", history, fatal=True)
         norm = np.linalg.norm(r) / info["force_scale"]
@@ -708,10 +883,22 @@ class MechanicsSolver:
         it = 0
         while norm > tolerance:
             if it >= max_iterations:
+                if not require_convergence:
+                    break
                 raise MechanicsError(f"no convergence in {max_iterations} Newton iterations"
-                                     f"{self._diagnose(info, W)}", history)
+                                     f"{self._diagnose(info, loads)}", history)
+            if self.jacobian_reuse:
+                reused = self._reused_step(x, r, loads, evaluate, tolerance, timings)
+                if reused is not None:
+                    x, r, info, norm = reused
+                    it += 1
+                    history.append(norm)
+                    log.debug("newton %d (kept factor): rel residual %.3e", it, norm)
+                    continue
+            if "coefficients" not in info:
+                _, info = evaluate(x, True)
             try:
-                dx = self._linear_solve(Jac, info, r, norm, timings)
+                dx = self._linear_solve(info, r, norm, timings)
             except RuntimeError as exc:
                 raise MechanicsError(f"singular Jacobian at iteration {it} ({exc})", history) from exc
             if not np.all(np.isfinite(dx)):
@@ -720,7 +907,7 @@ class MechanicsSolver:
             r_norm = np.linalg.norm(r)
             for _ in range(30):
                 x_try = x + step * dx
-                r_try, _, info_try = evaluate(x_try, False)
+                r_try, info_try = evaluate(x_try, trial_tangent)
                 if r_try is not None:
                     n_try = np.linalg.norm(r_try) / info_try["force_scale"]
                     # Armijo on the unscaled norm (the force scale moves with the viscous part)
@@ -732,11 +919,9 @@ class MechanicsSolver:
             if not accepted:
                 history.append(float("nan"))
                 raise MechanicsError(f"line search failed at iteration {it} (no decrease down to step {step:.1e})"
-                                     f"{self._diagnose(info, W)}", history)
+                                     f"{self._diagnose(info, loads)}", history)
             x, r, info, norm = x_try, r_try, info_try, n_try
             history.append(norm)
-            if norm > tolerance:
-                r, Jac, info = evaluate(x, True)
             log.debug("newton %d: step %.3g rel residual %.3e", it, step, norm)
         return x, info, it, history
 
@@ -756,7 +941,7 @@ class MechanicsSolver:
         W1 = np.broadcast_to(np.asarray(W, dtype=float), (n,))
         K1 = np.broadcast_to(np.asarray(Kr, dtype=float), (n,))
         W0, K0 = (W1, K1) if prev_loads is None else prev_loads
-        r0, _, _ = self.residual(x_start, W0, K0, dt, F_old)
+        r0, _ = self._evaluate(x_start, self._loads(W0, K0, dt, F_old), tangent=False)
         if r0 is None:
             raise MechanicsError(f"continuation: start state invalid (direct Newton: {direct})",
                                  direct.residual_history)
@@ -768,9 +953,9 @@ class MechanicsSolver:
         while s < 1.0:
             s_try = min(1.0, s + ds)
             last = s_try >= 1.0
+            loads = self._loads(W0 + s_try * (W1 - W0), K0 + s_try * (K1 - K0), dt, F_old)
             try:
-                x_new, info, it, hist = self._newton(x, W0 + s_try * (W1 - W0), K0 + s_try * (K1 - K0), dt, F_old,
-                                                     timings, shift=(1.0 - s_try) * r0,
+                x_new, info, it, hist = self._newton(x, loads, timings, shift=(1.0 - s_try) * r0,
                                                      tolerance=self.tolerance if last else 1e-6)
             except MechanicsError as exc:
                 total += max(len(exc.residual_history) - 1, 0)
@@ -789,7 +974,7 @@ class MechanicsSolver:
         return x, info, total, history
 
     def solve(self, W, Kr, dt=None, u_old=None, u_guess=None, continuation=None,
-              face_F_old=None) -> MechanicsResult:
+              face_F_old=None, *, tolerance=None, max_iterations=None, require_convergence=True) -> MechanicsResult:
         """Solve for u; ``dt=None`` is elastic, else one implicit step of the Kelvin–Voigt rate
         Ḟ0 = (F0 − F_old)/dt.
 
@@ -807,6 +992,23 @@ class MechanicsSolver:
             Fall back to load continuation when direct Newton fails (None: the solver's setting).
         face_F_old : (n_faces, 2, 2) array or None
             F_old of the rate, overriding the face F0 of ``u_old``.
+        tolerance : float or None
+            Relative residual ‖R‖/S at which this call stops (None: the solver's ``tolerance``).
+        max_iterations : int or None
+            Newton corrections allowed in this call, reused-factor steps included (None: the
+            solver's ``max_iterations``).
+        require_convergence : bool
+            True: not reaching the tolerance within ``max_iterations`` raises
+            :class:`MechanicsError` (then continuation, if enabled).  False: the last iterate is
+            returned instead (a partial solve, e.g. one correction per coupling sweep).
+
+        Returns
+        -------
+        MechanicsResult
+            ``converged`` is ‖R‖/S ≤ the solver's own ``tolerance`` at the returned state,
+            whatever this call's ``tolerance`` and ``max_iterations``: an iteration that stops
+            early on a partial solve reports False, and only a converged result is the answer of
+            the discrete problem.  ``timings`` counts factorisations and reused-factor steps.
         """
         t0 = time.perf_counter()
         g = self.geo
@@ -815,16 +1017,20 @@ class MechanicsSolver:
                 raise ValueError("a viscous step (dt given) needs a viscosity law")
             if not dt > 0:
                 raise ValueError(f"dt must be > 0, got {dt}")
+        if max_iterations is not None and max_iterations < 0:
+            raise ValueError(f"max_iterations must be >= 0, got {max_iterations}")
         x_old = self._state_from(u_old)
         if face_F_old is not None:
             F_old = np.asarray(face_F_old, dtype=float).reshape(g.n_faces, 2, 2)
         else:
             F_old = (u_old.face_F if isinstance(u_old, MechanicsResult) else self.face_F(x_old))
         x = self._state_from(u_guess) if u_guess is not None else x_old.copy()
-        timings = {"assembly": 0.0, "factor": 0.0, "solve": 0.0}
-        args = (W, Kr, dt, F_old, timings)
+        timings = {"assembly": 0.0, "factor": 0.0, "solve": 0.0, "factorizations": 0, "reused_steps": 0,
+                   "rejected_reuse": 0}
         try:
-            x, info, it, history = self._newton(x, *args)
+            x, info, it, history = self._newton(x, self._loads(W, Kr, dt, F_old), timings, tolerance=tolerance,
+                                                max_iterations=max_iterations,
+                                                require_convergence=require_convergence)
         except MechanicsError as direct:
             if not (self.continuation if continuation is None else continuation) or direct.fatal:
                 raise
@@ -832,20 +1038,21 @@ class MechanicsSolver:
             prev = (start.loads if isinstance(start, MechanicsResult) else None)
             log.info("mechanics: direct Newton failed (%s); continuation", direct)
             x0 = self._state_from(u_guess) if u_guess is not None else x_old.copy()
-            x, info, it, history = self._homotopy(x0, direct, prev, *args)
-        result = self._result(x, info, W, Kr, dt, it, history, time.perf_counter() - t0)
+            x, info, it, history = self._homotopy(x0, direct, prev, W, Kr, dt, F_old, timings)
+        result = self._result(x, info, it, history, time.perf_counter() - t0)
         result.timings = timings
         result.continuation_steps = timings.pop("continuation_steps", 0)
         n = g.n_cells
         result.loads = (np.array(np.broadcast_to(np.asarray(W, dtype=float), (n,))),
                         np.array(np.broadcast_to(np.asarray(Kr, dtype=float), (n,))))
-        log.debug("mechanics: %d Newton iterations, rel. residual %.2e, %.2f s", it, history[-1], result.seconds)
+        log.debug("mechanics: %d Newton iterations (%d factorisations), rel. residual %.2e, %.2f s", it,
+                  timings["factorizations"], history[-1], result.seconds)
         return result
 
-    def _diagnose(self, info, W):
+    def _diagnose(self, info, loads):
         """Hint for a failed solve: the homogeneous area stiffness dT/dJ0 = G(1 + 2 J0⁻³) − W/J0² per face."""
         J = info["J"]
-        Wf, _ = self._face_fields(W, 1.0)
+        Wf = loads.Wf
         k = self.G * (1.0 + 2.0 * J ** -3) - Wf / J ** 2
         msg = f" (at the last iterate J0 in [{J.min():.3g}, {J.max():.3g}]"
         if np.any(k < 0):
@@ -854,7 +1061,7 @@ class MechanicsSolver:
                     f"{3 * self.G:.3g} MPa at rest), the equilibrium is unstable or absent")
         return msg + ")"
 
-    def _result(self, x, info, W, Kr, dt, iterations, history, seconds):
+    def _result(self, x, info, iterations, history, seconds):
         F = info["F"]
         u, ub, lam = self._unpack(x)
         M = self._cell_face_mean
@@ -872,5 +1079,6 @@ class MechanicsSolver:
         shear_f = np.sqrt(0.5 * np.einsum("fij,fij->f", dev, dev))
         return MechanicsResult(u=u, u_boundary=ub, J0=J0, phi=phi, trC=trC, eta=eta,
                                mean_stress=M @ mean_f, shear_stress=M @ shear_f, face_F=F,
-                               iterations=iterations, residual_history=list(history), converged=True,
+                               iterations=iterations, residual_history=list(history),
+                               converged=bool(history[-1] <= self.tolerance),
                                multipliers=lam.copy(), state=x.copy(), seconds=seconds)

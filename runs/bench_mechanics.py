@@ -1,8 +1,8 @@
-"""Benchmark of the FV membrane mechanics: time per solve (elastic, viscous) at ≈3k, 12k, 48k cells.
+"""Benchmark of the FV membrane mechanics: a Newton iteration against one factor + solve of its Jacobian.
 
 Run from the repository root with one thread:
 
-    OMP_NUM_THREADS=1 python runs/bench_mechanics.py [--sizes 0.25 0.125 0.0625] [--linear-solver both] [--fe]
+    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 python runs/bench_mechanics.py [--sizes 0.25 0.125 0.0625]
     OMP_NUM_THREADS=1 python runs/bench_mechanics.py --mms-only --sizes 0.5 0.25 0.125 0.0625
     OMP_NUM_THREADS=1 python runs/bench_mechanics.py --hard --sizes 0.5 0.25
 
@@ -11,30 +11,42 @@ Run from the repository root with one thread:
 Cases (E = 5 MPa, p_o = 0.8 MPa, W = four Gaussian rafts of peak 2 MPa, K_r down to 0.85):
   elastic      equilibrium from rest
   visc-100     one backward-Euler step, η = 100 Pa·s (1e-4 MPa·s), dt = 1 s, W raised by 10 %
-  visc-1e9     one step, η = 1e9 Pa·s (1e3 MPa·s), dt = 1 s
   strain-4τ0   one step, strain-sensitive η0 = 100 Pa·s, τ = 4 τ0, dt = 1 s
-Each viscous case also takes a second step ("+1", W raised to 1.2×) from the first.
-Prints a table (cells, unknowns, linear solver, case, Newton iterations, seconds, s/iteration, share of
-LU factor+solve, GMRES iterations) and the
-scaling exponent p of time ∝ cells^p.  ``--fe`` adds (``--mms-only`` runs only) the manufactured-solution
-errors (FV with p_o = 0.5 and 0, P1 FE on the same triangles with p_o = 0) and the FV observed orders.
-``--hard`` surveys Newton iteration counts over the hard corners (E 2–13 MPa, p_o 0–1.2 MPa, W peaks 1–3 MPa
-with W < E, η 1e-3 … 1e9 Pa·s and strain-sensitive, dt 1e-3 s and 10 s).
+Main table, one row per (code, backend, case): Newton iterations, CPU seconds per Newton iteration,
+CPU seconds of one factor + solve of the (pinned, ordered) Jacobian at the solution with the same
+backend (PARDISO: numerical phase with the symbolic analysis reused, as inside Newton), and their
+ratio (the goal: ≤ 3).  "before" is the mechanics module of revision ``--before`` (loaded from git,
+skipped when git or the revision is missing; its default linear solver: LU below 8000 cells, GMRES
+with the compact preconditioner above); "after" is this tree, "after-gmres" its GMRES option.
+The sweep table mimics a coupling loop: solves with W converging geometrically to the target
+(u_guess = the previous result), exact Newton against ``jacobian_reuse`` (modified Newton with the
+kept factor), reporting Newton iterations, factorisations and CPU seconds per solve.
+``--fe`` adds (``--mms-only`` runs only) the manufactured-solution errors (FV with p_o = 0.5 and 0,
+P1 FE on the same triangles with p_o = 0) and the FV observed orders.  ``--hard`` surveys Newton
+iteration counts over the hard corners (E 2–13 MPa, p_o 0–1.2 MPa, W peaks 1–3 MPa with W < E,
+η 1e-3 … 1e9 Pa·s and strain-sensitive, dt 1e-3 s and 10 s).
 """
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 
 from fipy_rafts.mesh import MeshSpec, build_mesh  # noqa: E402
-from fipy_rafts.mechanics import MechanicsSolver  # noqa: E402
+from fipy_rafts.mechanics import MechanicsSolver, pinned  # noqa: E402
+from fipy_rafts.sparse_direct import DirectSolver, pardiso_available  # noqa: E402
 from fipy_rafts.viscosity import Newtonian, StrainSensitive  # noqa: E402
+
+#: the mechanics before the fixed-pattern assembly and the DirectSolver (issue 11)
+BEFORE_REVISION = "d557484"
 
 
 def spots(x, y, amplitude):
@@ -99,6 +111,85 @@ def mms_table(sizes):
         print("FV observed orders (p_o = 0.5):", " ".join(f"{o:.2f}" for o in orders))
 
 
+def load_before(revision):
+    """The mechanics module of a git revision, as fipy_rafts._mechanics_before (None if unavailable)."""
+    try:
+        source = subprocess.run(["git", "show", f"{revision}:fipy_rafts/mechanics.py"], cwd=REPO, check=True,
+                                capture_output=True, text=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        print(f"(no 'before' column: cannot read revision {revision}: {exc})")
+        return None
+    spec = importlib.util.spec_from_loader("fipy_rafts._mechanics_before", loader=None)
+    module = importlib.util.module_from_spec(spec)
+    module.__package__ = "fipy_rafts"
+    sys.modules[spec.name] = module
+    exec(compile(source, f"{revision}:fipy_rafts/mechanics.py", "exec"), module.__dict__)
+    return module
+
+
+def cpu_solve(solver, *args, **kwargs):
+    """(result, CPU seconds) of solver.solve."""
+    t0 = time.process_time()
+    res = solver.solve(*args, **kwargs)
+    return res, time.process_time() - t0
+
+
+def factor_solve_cpu(solver, state, W, Kr, dt, F_old, backend, repeats=3):
+    """Best CPU seconds of one factorisation + one solve of the pinned Jacobian at ``state``
+    (the pattern analysed beforehand: ordering, and PARDISO's symbolic phase, reused)."""
+    r, Jac, _ = solver.residual(state, W, Kr, dt, F_old, with_jacobian=True)
+    A, _ = pinned(Jac, solver._pins)
+    direct = DirectSolver(solver._nd_permutation(), backend=backend, diag_pivot_thresh=0.1, refine=0)
+    direct.factorize(A)
+    b = r[:A.shape[0]]
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.process_time()
+        direct.factorize(A)
+        direct.solve(b)
+        best = min(best, time.process_time() - t0)
+    direct.release()
+    return best
+
+
+CASES = [("elastic", None, 1.0), ("visc-100", Newtonian(1e-4), 1.1), ("strain-4τ0", StrainSensitive(1e-4, 4 * 17.35), 1.1)]
+
+
+def run_cases(solver, W, Kr):
+    """[(case, result, cpu seconds, (W, dt, F_old))] for the cases, viscous ones from the elastic state."""
+    out = []
+    elastic, cpu = cpu_solve(solver, W, Kr)
+    out.append(("elastic", elastic, cpu, (W, None, None)))
+    for name, law, factor in CASES[1:]:
+        solver.law = law
+        res, cpu = cpu_solve(solver, factor * W, Kr, dt=1.0, u_old=elastic)
+        out.append((name, res, cpu, (factor * W, 1.0, elastic.face_F)))
+    return out
+
+
+def sweep_table(mesh, W, Kr, backends, sweeps=6):
+    """Coupling-like sequence: W_k = W (1 + 0.05 (0.3)^k), k = 0 … sweeps−1, u_guess = previous result."""
+    print(f"\n{'cells':>7} {'backend':<8} {'newton':<9} {'per-solve iterations':<24} {'factorisations':>14} "
+          f"{'reused':>6} {'rejected':>8} {'CPU s':>7} {'CPU s/solve':>11}")
+    for backend in backends:
+        for reuse in (False, True):
+            solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), direct_backend=backend,
+                                     jacobian_reuse=reuse)
+            state = solver.solve(W, Kr)            # the last accepted step (also builds the patterns)
+            its, facts, reused, rejected, cpu = [], 0, 0, 0, 0.0
+            for k in range(sweeps):
+                res, c = cpu_solve(solver, W * (1.0 + 0.05 * 0.3 ** k) * 1.02, Kr, u_guess=state)
+                state = res
+                its.append(res.iterations)
+                facts += res.timings["factorizations"]
+                reused += res.timings["reused_steps"]
+                rejected += res.timings["rejected_reuse"]
+                cpu += c
+            name = "modified" if reuse else "exact"
+            print(f"{mesh.n_cells:>7} {backend:<8} {name:<9} {' '.join(map(str, its)):<24} {facts:>14} "
+                  f"{reused:>6} {rejected:>8} {cpu:>7.2f} {cpu / sweeps:>11.3f}", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=float, nargs="+", default=[0.25, 0.125, 0.0625])
@@ -106,9 +197,9 @@ def main():
     ap.add_argument("--mms-only", action="store_true", help="only the MMS FV vs P1 FE comparison")
     ap.add_argument("--hard", action="store_true",
                     help="only the hard-case survey: Newton iterations over E, p_o, W, η, dt corners")
-    ap.add_argument("--ordering", default="nd", choices=["nd", "symmetric", "colamd"])
-    ap.add_argument("--linear-solver", default="both", choices=["auto", "lu", "gmres", "both"],
-                    help="'both' runs the exact-LU Newton and the compact-preconditioned GMRES Newton")
+    ap.add_argument("--before", default=BEFORE_REVISION, help="git revision of the 'before' mechanics ('' skips)")
+    ap.add_argument("--no-gmres", action="store_true", help="skip the after-gmres rows")
+    ap.add_argument("--no-sweeps", action="store_true", help="skip the coupling-like sweep table")
     args = ap.parse_args()
     if args.hard:
         hard_survey(args.sizes)
@@ -116,48 +207,55 @@ def main():
     if args.mms_only:
         mms_table(args.sizes)
         return
-    rows = []
-    solvers = ["lu", "gmres"] if args.linear_solver == "both" else [args.linear_solver]
-    print(f"{'cells':>7} {'unknowns':>9} {'solver':<6} {'case':<13} {'iters':>5} {'seconds':>8} {'s/iter':>7} "
-          f"{'LU %':>5} {'krylov':>6} {'max phi':>8} {'final rel. residual':>19}")
+    before = load_before(args.before) if args.before else None
+    backends = ["superlu"] + (["pardiso"] if pardiso_available() else [])
+    print(f"{'cells':>7} {'unknowns':>9} {'code':<12} {'backend':<8} {'case':<11} {'iters':>5} {'CPU s/iter':>10} "
+          f"{'wall s/iter':>11} {'factor+solve':>12} {'ratio':>6} {'factorisations':>14} {'rel. residual':>13}")
+    meshes = []
     for h in args.sizes:
         mesh = build_mesh(MeshSpec(radius=5.0, cell_size=h))
+        meshes.append(mesh)
         xc = mesh.cell_centers
         W = spots(xc[:, 0], xc[:, 1], 2.0)
         Kr = 1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
-        for ls in solvers:
-            t0 = time.perf_counter()
-            solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), ordering=args.ordering,
-                                     linear_solver=ls)
-            setup = time.perf_counter() - t0
-            elastic = solver.solve(W, Kr)
-            cases = [("elastic", elastic)]
-            for name, law in [("visc-100", Newtonian(1e-4)), ("visc-1e9", Newtonian(1e3)),
-                              ("strain-4τ0", StrainSensitive(1e-4, 4 * 17.35))]:
-                solver.law = law
-                cases.append((name, solver.solve(1.1 * W, Kr, dt=1.0, u_old=elastic)))
-                # a second step from there (the preconditioner is reused across steps)
-                cases.append((name + "+1", solver.solve(1.2 * W, Kr, dt=1.0, u_old=cases[-1][1])))
-            for name, res in cases:
-                lu = res.timings["factor"] + res.timings["solve"]
-                per = res.seconds / max(res.iterations, 1)
-                print(f"{mesh.n_cells:>7} {solver.n_unknowns:>9} {solver.linear_solver:<6} {name:<13} "
-                      f"{res.iterations:>5} {res.seconds:>8.2f} {per:>7.2f} {100 * lu / res.seconds:>5.0f} "
-                      f"{res.timings.get('krylov', 0):>6} {res.phi.max():>8.4f} {res.residual_history[-1]:>19.2e}",
+        reference = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), direct_backend="superlu")
+        yardstick = {}
+        runs = []
+        if before is not None:
+            runs.append(("before", "superlu", before.MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4))))
+        for backend in backends:
+            runs.append(("after", backend, MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4),
+                                                           direct_backend=backend)))
+        if not args.no_gmres:
+            runs.append(("after-gmres", backends[-1], MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4),
+                                                                       direct_backend=backends[-1],
+                                                                       linear_solver="gmres")))
+        for code, backend, solver in runs:
+            solver.solve(W, Kr)            # warm-up: operators, patterns, orderings
+            for name, res, cpu, (Wc, dt, F_old) in run_cases(solver, W, Kr):
+                key = (name, backend)
+                if key not in yardstick:
+                    reference.law = solver.law
+                    yardstick[key] = factor_solve_cpu(reference, res.state, Wc, Kr, dt, F_old, backend)
+                its = max(res.iterations, 1)
+                label = code if code != "before" else f"before({solver.linear_solver})"
+                if "factorizations" in res.timings:
+                    facts = res.timings["factorizations"]
+                else:                     # the before code counts only preconditioner refactorisations
+                    facts = (res.iterations if solver.linear_solver == "lu"
+                             else res.timings.get("preconditioner_factorisations", 0))
+                print(f"{mesh.n_cells:>7} {solver.n_unknowns:>9} {label:<12} {backend:<8} {name:<11} "
+                      f"{res.iterations:>5} {cpu / its:>10.3f} {res.seconds / its:>11.3f} {yardstick[key]:>12.3f} "
+                      f"{cpu / its / yardstick[key]:>6.2f} {facts:>14} {res.residual_history[-1]:>13.2e}",
                       flush=True)
-                rows.append((mesh.n_cells, f"{solver.linear_solver}:{name}", res.seconds, res.iterations))
-            print(f"{'':>7} setup (operators) {setup:.2f} s", flush=True)
-    cells = sorted({r[0] for r in rows})
-    if len(cells) > 1:
-        print("\nscaling exponent p (time per solve ∝ cells^p, finest two meshes):")
-        for name in dict.fromkeys(r[1] for r in rows):
-            t = {r[0]: r[2] for r in rows if r[1] == name}
-            p = np.log(t[cells[-1]] / t[cells[-2]]) / np.log(cells[-1] / cells[-2])
-            print(f"  {name:<17} p = {p:.2f}")
-    worst = max(rows, key=lambda r: r[3])
-    print(f"\nworst Newton count: {worst[3]} ({worst[1]} at {worst[0]} cells)")
+    if not args.no_sweeps:
+        for mesh in meshes:
+            xc = mesh.cell_centers
+            sweep_table(mesh, spots(xc[:, 0], xc[:, 1], 2.0),
+                        1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1), backends)
     if args.fe:
         mms_table(args.sizes)
+
 
 if __name__ == "__main__":
     main()

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg  # noqa: F401  (sp.linalg.norm)
 
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.mechanics import (MechanicsError, MechanicsSolver, homogeneous_creep_rhs, homogeneous_stretch,
                                   nominal_stress, nominal_stress_and_tangent)
+from fipy_rafts.sparse_direct import pardiso_available
 from fipy_rafts.viscosity import Newtonian, StrainSensitive
 
 RADIUS = 5.0
@@ -112,7 +115,8 @@ def fe_mms_error(mesh, tol=1e-10):
     """
     import skfem
     from skfem.helpers import dot
-    from fipy_rafts.mechanics import _BorderedLU
+    from fipy_rafts.mechanics import _BorderedLU, pinned
+    from fipy_rafts.sparse_direct import DirectSolver
 
     m = skfem.MeshTri(mesh.vertices.T.copy(), mesh.triangles.T.copy())
     e = skfem.ElementVector(skfem.ElementTriP1())
@@ -181,7 +185,9 @@ def fe_mms_error(mesh, tol=1e-10):
         if np.sqrt(np.linalg.norm(r) ** 2 + np.linalg.norm(rc) ** 2) <= tol * scale:
             break
         K = tangent.assemble(basis, uh=w).tocsc()
-        step = _BorderedLU(K, Cs, pins).solve(-np.concatenate([r, rc]))
+        A, sigma = pinned(K, pins)
+        step = _BorderedLU(A, sigma, Cs, pins, DirectSolver("mmd", diag_pivot_thresh=0.1)).solve(
+            -np.concatenate([r, rc]))
         uh += step[:-3]
         lam += step[-3:]
     else:
@@ -254,6 +260,119 @@ def test_discrete_jacobian_matches_finite_differences(mesh_coarse):
     rm, _, _ = solver.residual(np.concatenate([x[:n] - h * v, x[n:]]), W, Kr, 0.2, F_old)
     fd = (rp - rm)[:n] / (2 * h)
     assert np.linalg.norm(Jac @ v - fd) <= 1e-6 * np.linalg.norm(fd)
+
+
+def reference_tangent(F, G, W, law, F_old, dt):
+    """P0 and ∂P0/∂F with the viscous tangent summed entry by entry over (k, l) (a plain reference)."""
+    P, A, eta, trC = nominal_stress_and_tangent(F, G, W, law, None, None)     # elastic part, η
+    if dt is None:
+        return P, A
+    J = np.linalg.det(F)
+    Finv = np.linalg.inv(F)
+    FinvT = np.swapaxes(Finv, -1, -2)
+    L = np.matmul((F - F_old) / dt, Finv)
+    M = 0.5 * (L + np.swapaxes(L, -1, -2)) + np.trace(L, axis1=-2, axis2=-1)[..., None, None] * np.eye(2)
+    MFt = np.matmul(M, FinvT)
+    P = P + 2.0 * eta[..., None, None] * MFt
+    deta = law.derivative(trC) * np.ones_like(J)
+    dtrC = 2.0 * F - 2.0 * J[..., None, None] ** -2 * FinvT          # ∂(|F|² + J⁻²)/∂F
+    A = A.copy()
+    for k in range(2):
+        for l in range(2):
+            E = np.zeros((2, 2))
+            E[k, l] = 1.0
+            dL = np.matmul(E / dt - np.matmul(L, E), Finv)
+            dM = 0.5 * (dL + np.swapaxes(dL, -1, -2)) + np.trace(dL, axis1=-2, axis2=-1)[..., None, None] * np.eye(2)
+            dFinvT = -np.matmul(np.matmul(FinvT, E.T), FinvT)
+            A[..., :, :, k, l] += 2.0 * eta[..., None, None] * (np.matmul(dM, FinvT) + np.matmul(M, dFinvT)) \
+                + 2.0 * (deta * dtrC[..., k, l])[..., None, None] * MFt
+    return P, A
+
+
+def reference_residual_and_jacobian(solver, x, W, Kr, dt=None, F_old=None):
+    """Residual and Jacobian assembled term by term with explicit sparse products
+    (𝔻 diag(B) 𝔾 per component block, ``bmat`` of the blocks): the reference for the fixed-pattern path."""
+    g = solver.geo
+    nc, nb, npt = g.n_cells, g.n_boundary, g.n_points
+    Wf, Kf = solver._face_fields(W, Kr)
+    F = solver.face_F(x)
+    J = np.linalg.det(F)
+    P, A = reference_tangent(F, solver.G, Wf, solver.law if dt is not None else None, F_old, dt)
+    N = g.face_normals
+    scale = Kf * g.face_areas
+    flux = scale[:, None] * np.einsum("fij,fj->fi", P, N)
+    npt = g.n_points
+    ub = np.stack([x[nc:npt], x[npt + nc:2 * npt]], axis=1)
+    lam = x[2 * npt:]
+    bf = g.boundary_faces
+    Nb = solver.rim_normals
+    Jb = J[bf]
+    T = solver.p_o * (1.0 + np.einsum("bi,bi->b", ub, Nb) / solver.rim_radius) / Jb
+    rim = flux[bf] - (solver.rim_lengths * T)[:, None] * Nb
+    cells = solver.div @ flux
+    lagr = solver.C.T @ lam
+    cells[:, 0] += lagr[:nc]
+    cells[:, 1] += lagr[npt:npt + nc]
+    r = np.concatenate([cells[:, 0], rim[:, 0], cells[:, 1], rim[:, 1], solver.C @ x[:2 * npt]])
+    B = scale[:, None, None, None] * np.einsum("fijkl,fj->fikl", A, N)
+    cofb = np.linalg.inv(F[bf]).swapaxes(-1, -2) * Jb[:, None, None]
+    Bb = B[bf] + (solver.rim_lengths * T / Jb)[:, None, None, None] * Nb[:, :, None, None] * cofb[:, None, :, :]
+    dT_du = (solver.rim_lengths * solver.p_o / (solver.rim_radius * Jb))[:, None] * Nb
+    Gl = (solver.Gx, solver.Gy)
+    rim_G = [solver.sel_b @ G for G in Gl]
+    blocks = [[None, None], [None, None]]
+    for i in range(2):
+        for k in range(2):
+            face_op = sp.diags(B[:, i, k, 0]) @ Gl[0] + sp.diags(B[:, i, k, 1]) @ Gl[1]
+            rim_op = sp.diags(Bb[:, i, k, 0]) @ rim_G[0] + sp.diags(Bb[:, i, k, 1]) @ rim_G[1]
+            rim_op = rim_op + sp.csr_matrix((-Nb[:, i] * dT_du[:, k], (np.arange(nb), nc + np.arange(nb))),
+                                            shape=(nb, npt))
+            blocks[i][k] = sp.vstack([solver.div @ face_op, rim_op])
+    return r, sp.bmat(blocks, format="csr")
+
+
+@pytest.mark.parametrize("law, dt", [(None, None), (Newtonian(0.05), 0.2), (StrainSensitive(eta0=0.05), 0.2)],
+                         ids=["elastic", "viscous", "strain-sensitive"])
+def test_fixed_pattern_assembly_equals_reference(mesh_coarse, law, dt):
+    """Residual and Jacobian of the fixed-pattern path (one sparse map + gather) equal the term-by-term
+    sparse-product assembly to 1e-12 relative, on a random finite-strain state."""
+    xc = mesh_coarse.cell_centers
+    solver = MechanicsSolver(mesh_coarse, 1.5, 0.9, law)
+    W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
+    Kr = 1.0 - 0.1 * raft_spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
+    rng = np.random.default_rng(5)
+    pts = solver.geo.point_coordinates
+    npt = solver.geo.n_points
+    x_old = np.zeros(solver.n_unknowns)
+    x_old[:npt] = 0.05 * pts[:, 0] + 0.02 * np.sin(pts[:, 1])
+    x_old[npt:2 * npt] = 0.03 * pts[:, 1] ** 2 / RADIUS
+    x = x_old + 0.01 * rng.standard_normal(solver.n_unknowns)
+    F_old = solver.face_F(x_old) if dt is not None else None
+    r, Jac, _ = solver.residual(x, W, Kr, dt, F_old, with_jacobian=True)
+    r_ref, J_ref = reference_residual_and_jacobian(solver, x, W, Kr, dt, F_old)
+    assert np.linalg.norm(r - r_ref) <= 1e-12 * np.linalg.norm(r_ref)
+    diff = (Jac - J_ref).tocsr()
+    assert abs(diff).max() <= 1e-12 * abs(J_ref).max()
+    assert sp.linalg.norm(diff) <= 1e-12 * sp.linalg.norm(J_ref)
+    assert Jac.format == "csc" and Jac.has_sorted_indices
+
+
+def test_block_product_pattern_random():
+    """BlockProductPattern on random operators: Σ_l L diag(c_ijl) R_l per block, pattern kept."""
+    from fipy_rafts.fv_operators import BlockProductPattern
+    rng = np.random.default_rng(3)
+    L = sp.random(40, 70, density=0.04, random_state=1)
+    R = [sp.random(70, 40, density=0.08, random_state=s) for s in (2, 3)]
+    pattern = BlockProductPattern(L, R, n_blocks=2)
+    for _ in range(2):
+        c = rng.standard_normal((70, 2, 2, 2))
+        A = pattern.matrix(c)
+        ref = sp.bmat([[sum(L @ sp.diags(c[:, i, j, l]) @ R[l] for l in range(2)) for j in range(2)]
+                       for i in range(2)])
+        assert abs(A - ref).max() <= 1e-14 * abs(ref).max()
+        assert np.array_equal(A.indptr, pattern.indptr) and np.array_equal(A.indices, pattern.indices)
+    with pytest.raises(ValueError):
+        pattern.data(np.zeros((70, 2, 2, 3)))
 
 
 # --------------------------------------------------------------------------- exact homogeneous states (§9)
@@ -505,17 +624,22 @@ def test_cell_array_warm_start(mesh_coarse):
     assert np.max(np.abs(again.u - ref.u)) <= 1e-8 * RADIUS
 
 
-@pytest.mark.parametrize("linear_solver, ordering", [("lu", "symmetric"), ("lu", "colamd"), ("gmres", "nd"),
-                                                     ("gmres", "symmetric")])
-def test_linear_solver_variants_agree(mesh_coarse, linear_solver, ordering):
-    """GMRES with the compact preconditioner, and the other LU orderings, give the default solution."""
+@pytest.mark.parametrize("linear_solver, ordering, backend", [
+    ("lu", "symmetric", "superlu"), ("lu", "colamd", "superlu"), ("gmres", "nd", "superlu"),
+    ("gmres", "symmetric", "superlu"), ("lu", "nd", "pardiso"), ("gmres", "nd", "pardiso")])
+def test_linear_solver_variants_agree(mesh_coarse, linear_solver, ordering, backend):
+    """GMRES with the compact preconditioner, the other LU orderings and PARDISO give the default
+    (LU, nested dissection, SuperLU) solution."""
+    if backend == "pardiso" and not pardiso_available():
+        pytest.skip("pypardiso not installed")
     xc = mesh_coarse.cell_centers
     W = raft_spots(xc[:, 0], xc[:, 1], 2.0)
-    ref_solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-4))
+    ref_solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-4), direct_backend="superlu")
     ref = ref_solver.solve(W, 1.0)
     ref_visc = ref_solver.solve(1.1 * W, 1.0, dt=1.0, u_old=ref)
     solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-4), linear_solver=linear_solver,
-                             ordering=ordering)
+                             ordering=ordering, direct_backend=backend)
+    assert solver.direct_backend == backend
     res = solver.solve(W, 1.0)
     visc = solver.solve(1.1 * W, 1.0, dt=1.0, u_old=res)
     assert res.iterations <= 10 and visc.iterations <= 10
@@ -529,7 +653,82 @@ def test_nested_dissection_is_a_permutation(mesh_coarse):
     from fipy_rafts.fv_operators import nested_dissection_order
     solver = MechanicsSolver(mesh_coarse, 1.0, 0.0)
     _, Jac, _ = solver.residual(np.zeros(solver.n_unknowns), 0.0, 1.0, with_jacobian=True)
-    perm = solver._permutation(Jac)
+    perm = solver._nd_permutation()
     assert np.array_equal(np.sort(perm), np.arange(Jac.shape[0]))
     order = nested_dissection_order(solver.geo.point_coordinates, abs(Jac[:solver.geo.n_points, :solver.geo.n_points]))
     assert np.array_equal(np.sort(order), np.arange(solver.geo.n_points))
+
+
+# --------------------------------------------------------------------------- factor reuse and partial solves
+
+def _sweep_loads(mesh):
+    xc = mesh.cell_centers
+    W = raft_spots(xc[:, 0], xc[:, 1], 2.0)
+    Kr = 1.0 - 0.15 * raft_spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
+    return W, Kr, [W * (1.0 + 0.05 * 0.3 ** k) for k in range(4)]
+
+
+@pytest.mark.parametrize("law, dt", [(None, None), (StrainSensitive(eta0=1e-2), 0.5)], ids=["elastic", "viscous"])
+def test_jacobian_reuse_gives_the_exact_newton_answer(mesh_coarse, law, dt):
+    """Modified Newton with the kept factor over a sweep-like load sequence: the same converged states
+    as exact Newton (to the Newton tolerance), with reused steps and fewer factorisations."""
+    W, Kr, loads = _sweep_loads(mesh_coarse)
+    exact = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, law)
+    reuse = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, law, jacobian_reuse=True)
+    start_e, start_r = exact.solve(W, Kr), reuse.solve(W, Kr)
+    counts = {"exact": 0, "reuse": 0}
+    state_e, state_r = start_e, start_r
+    for Wk in loads:
+        state_e = exact.solve(Wk, Kr, dt=dt, u_old=start_e if dt else None, u_guess=state_e)
+        state_r = reuse.solve(Wk, Kr, dt=dt, u_old=start_r if dt else None, u_guess=state_r)
+        counts["exact"] += state_e.timings["factorizations"]
+        counts["reuse"] += state_r.timings["factorizations"]
+        assert state_r.converged and state_r.residual_history[-1] <= 1e-8
+        assert np.max(np.abs(state_r.u - state_e.u)) <= 1e-7 * RADIUS
+        np.testing.assert_allclose(state_r.phi, state_e.phi, rtol=1e-7)
+    assert state_r.timings["reused_steps"] >= 1
+    assert counts["reuse"] < counts["exact"]
+
+
+def test_reuse_rejection_falls_back_to_exact_newton(mesh_coarse):
+    """A kept factor that never contracts enough (θ tiny) is rejected at every try: the solve then
+    refactorises and converges to the exact-Newton answer."""
+    W, Kr, loads = _sweep_loads(mesh_coarse)
+    exact = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8)
+    strict = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, jacobian_reuse=True, reuse_contraction=1e-12)
+    strict.solve(W, Kr)
+    res = strict.solve(loads[0], Kr)
+    ref = exact.solve(loads[0], Kr)
+    assert res.timings["rejected_reuse"] >= 1
+    assert res.timings["factorizations"] >= 1
+    assert res.converged
+    assert np.max(np.abs(res.u - ref.u)) <= 1e-8 * RADIUS
+
+
+def test_partial_solve_returns_unconverged_iterate(mesh_coarse):
+    """max_iterations per call: with require_convergence=False one correction comes back flagged
+    unconverged (history of two residuals); with the default it raises; the solver's own limits are
+    unchanged and a looser per-call tolerance stops early without claiming convergence."""
+    W, Kr, _ = _sweep_loads(mesh_coarse)
+    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, continuation=False)
+    one = solver.solve(W, Kr, max_iterations=1, require_convergence=False)
+    assert one.iterations == 1 and len(one.residual_history) == 2
+    assert not one.converged and one.residual_history[1] < one.residual_history[0]
+    with pytest.raises(MechanicsError):
+        solver.solve(W, Kr, max_iterations=1)
+    loose = solver.solve(W, Kr, tolerance=1e-3)
+    assert loose.residual_history[-1] <= 1e-3
+    assert loose.converged == (loose.residual_history[-1] <= solver.tolerance)
+    full = solver.solve(W, Kr, u_guess=one)
+    assert full.converged and solver.max_iterations == 20 and solver.tolerance == 1e-8
+    with pytest.raises(ValueError):
+        solver.solve(W, Kr, max_iterations=-1)
+
+
+def test_reuse_options_validated(mesh_coarse):
+    with pytest.raises(ValueError):
+        MechanicsSolver(mesh_coarse, 1.0, 0.0, jacobian_reuse=True, linear_solver="gmres")
+    with pytest.raises(ValueError):
+        MechanicsSolver(mesh_coarse, 1.0, 0.0, reuse_contraction=1.0)
+    with pytest.raises(ValueError):
+        MechanicsSolver(mesh_coarse, 1.0, 0.0, direct_backend="umfpack")
