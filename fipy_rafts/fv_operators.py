@@ -1,5 +1,8 @@
 """Sparse finite-volume gradient operators on a FiPy triangle mesh (private helper of :mod:`mechanics`).
 
+Also the fixed-pattern assembly of flux Jacobians built from these operators
+(:class:`BlockProductPattern`) and a geometric nested-dissection ordering.
+
 All operators act on a *scalar* field sampled at the "points" of the mesh::
 
     v = [v_cells (n_cells), v_rim (n_boundary_faces)]
@@ -367,8 +370,8 @@ class BlockProductPattern:
         block data (nnz_b, k²) = S @ c′,   S[p, l n_e + e] = L[r_p, e] R_l[e, q_p]
 
     (c′ the coefficients stacked as (s n_e, k²)).  :meth:`matrix` then costs one sparse–dense
-    product and one gather into the CSC arrays of A, which keep their identity between calls
-    (same ``indices``/``indptr`` objects) so that a direct solver recognises the pattern.
+    product and one gather into the CSC data of A; the index arrays are the same at every call,
+    so that a direct solver reuses its analysis of the pattern.
 
     Attributes
     ----------

@@ -26,16 +26,24 @@ Backends
       a geometric nested dissection), symmetric mode.
 
     "mmd" and "colamd" are computed by SuperLU at the first factorisation of a
-    pattern (its ``perm_c``) and then applied as a fixed permutation.
+    pattern (its ``perm_c``, at the price of one extra factorisation) and then
+    applied as a fixed permutation.  The diagonal threshold matters with the
+    ordering: on an interleaved Cahn–Hilliard (n, ψ) block, "mmd" with
+    threshold 0.1 pivots off the diagonal and fills in ~50× more, while a
+    nested-dissection order keeps its fill with 0.1 and reaches ~1e-12
+    residuals where threshold 0 leaves ~1e-9 (``runs/bench_direct.py``).
 ``"pardiso"`` (optional: ``pip install .[pardiso]``, Intel MKL through pypardiso)
     Real nonsymmetric PARDISO (mtype 11) with its own METIS nested-dissection
-    ordering, weighted matching and scaling (MKL defaults), computed in the
-    analysis phase once per pattern; ``ordering`` and ``diag_pivot_thresh``
-    do not apply.  PARDISO replaces tiny pivots by ±1e-13·‖A‖ instead of
+    ordering computed in the analysis phase once per pattern, without the
+    value-dependent weighted matching and scaling (``pardiso_matching``);
+    ``ordering`` and ``diag_pivot_thresh`` do not apply.  PARDISO replaces tiny pivots by ±1e-13·‖A‖ instead of
     pivoting across supernodes; after such a perturbation its solves apply two
     steps of iterative refinement (iparm 8 = 0), otherwise none.
 ``"auto"``
-    PARDISO when pypardiso imports, else SuperLU.
+    PARDISO when pypardiso imports, else SuperLU.  Measured on one core
+    (``runs/bench_direct.py``): PARDISO's numerical factorisation is 1.6–3.4×
+    faster than SuperLU's best ordering on the mechanics Jacobians and the
+    species blocks at 3k–47k cells, and its solves are no slower.
 
 Accuracy
 --------
@@ -129,6 +137,11 @@ class DirectSolver:
         diagonal, the fill of the symbolic ordering; raise it for matrices with weak diagonals).
     refine : int
         Iterative-refinement steps per solve.
+    pardiso_matching : bool
+        PARDISO's weighted matching and scaling (MKL's default for nonsymmetric matrices).  They
+        are computed from the values of the first matrix of a pattern and kept for the later
+        ones, so a factorisation would depend on the history of the solver; off (default), the
+        analysis depends on the pattern only and equal matrices give bitwise equal solutions.
 
     Attributes
     ----------
@@ -138,7 +151,8 @@ class DirectSolver:
         Counts (analyses, factorizations, solves) and seconds (analysis, factor, solve).
     """
 
-    def __init__(self, ordering="mmd", *, backend="auto", diag_pivot_thresh=0.0, refine=1):
+    def __init__(self, ordering="mmd", *, backend="auto", diag_pivot_thresh=0.0, refine=1,
+                 pardiso_matching=False):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "auto":
@@ -151,6 +165,7 @@ class DirectSolver:
         self.ordering = ordering
         self.diag_pivot_thresh = float(diag_pivot_thresh)
         self.refine = int(refine)
+        self.pardiso_matching = bool(pardiso_matching)
         self._pattern = None
         self._A = None
         self._lu = None
@@ -210,11 +225,10 @@ class DirectSolver:
     def _analyse(self, A):
         pat = self._pattern
         if self.backend == "pardiso":
-            pat.pardiso = _pypardiso.PyPardisoSolver(mtype=11)
-            self._pardiso_call(pat.pardiso, A, np.zeros((A.shape[0], 1)), 11)
-            # the analysis filled in MKL's defaults; iterative refinement only after perturbed
-            # pivots (MKL's default is two steps on every solve, which triples the solve cost)
-            pat.pardiso.set_iparm(8, 0)
+            pat.pardiso = solver = _pypardiso.PyPardisoSolver(mtype=11)
+            for index, value in self._pardiso_iparm().items():
+                solver.set_iparm(index, value)
+            self._pardiso_call(solver, A, np.zeros((A.shape[0], 1)), 11)
             return
         ordering = self.ordering
         if isinstance(ordering, str) and ordering in ("mmd", "colamd"):
@@ -236,6 +250,18 @@ class DirectSolver:
             return spla.splu(B, permc_spec="NATURAL", diag_pivot_thresh=self.diag_pivot_thresh,
                              options=dict(SymmetricMode=True))
         return spla.splu(B, permc_spec="NATURAL", diag_pivot_thresh=1.0)
+
+    def _pardiso_iparm(self):
+        """PARDISO controls (1-based iparm): MKL's nonsymmetric defaults except where noted."""
+        iparm = {1: 1,           # the values below, not MKL's defaults
+                 2: 2,           # METIS nested dissection
+                 8: 0,           # refinement only after perturbed pivots (default: two steps every solve)
+                 10: 13,         # perturb pivots below 1e-13 ‖A‖
+                 18: -1}         # report the factor's non-zeros
+        # weighted matching and scaling (iparm 13, 11) are computed from the values seen by the
+        # analysis and then kept: results would depend on which matrix came first
+        iparm[11] = iparm[13] = 1 if self.pardiso_matching else 0
+        return iparm
 
     @staticmethod
     def _pardiso_call(solver, A, b, phase):

@@ -16,11 +16,13 @@ Main table, one row per (code, backend, case): Newton iterations, CPU seconds pe
 CPU seconds of one factor + solve of the (pinned, ordered) Jacobian at the solution with the same
 backend (PARDISO: numerical phase with the symbolic analysis reused, as inside Newton), and their
 ratio (the goal: ≤ 3).  "before" is the mechanics module of revision ``--before`` (loaded from git,
-skipped when git or the revision is missing; its default linear solver: LU below 8000 cells, GMRES
-with the compact preconditioner above); "after" is this tree, "after-gmres" its GMRES option.
+skipped when git or the revision is missing) with its default linear solver (LU below 8000 cells,
+GMRES with the compact preconditioner above); "after" is this tree with LU and with GMRES (its
+default: the same rule).
 The sweep table mimics a coupling loop: solves with W converging geometrically to the target
 (u_guess = the previous result), exact Newton against ``jacobian_reuse`` (modified Newton with the
-kept factor), reporting Newton iterations, factorisations and CPU seconds per solve.
+kept factor), converged at every solve or with one correction per solve and the last one converged,
+reporting Newton iterations, factorisations and CPU seconds per solve.
 ``--fe`` adds (``--mms-only`` runs only) the manufactured-solution errors (FV with p_o = 0.5 and 0,
 P1 FE on the same triangles with p_o = 0) and the FV observed orders.  ``--hard`` surveys Newton
 iteration counts over the hard corners (E 2–13 MPa, p_o 0–1.2 MPa, W peaks 1–3 MPa with W < E,
@@ -168,26 +170,33 @@ def run_cases(solver, W, Kr):
 
 
 def sweep_table(mesh, W, Kr, backends, sweeps=6):
-    """Coupling-like sequence: W_k = W (1 + 0.05 (0.3)^k), k = 0 … sweeps−1, u_guess = previous result."""
-    print(f"\n{'cells':>7} {'backend':<8} {'newton':<9} {'per-solve iterations':<24} {'factorisations':>14} "
-          f"{'reused':>6} {'rejected':>8} {'CPU s':>7} {'CPU s/solve':>11}")
+    """Coupling-like sequence: W_k = 1.02 W (1 + 0.05 (0.3)^k), k = 0 … sweeps−1, u_guess = the previous
+    result, from the state at W.  Strategies: exact Newton to the tolerance each solve; modified Newton
+    (jacobian_reuse) to the tolerance; modified Newton with one correction per solve
+    (max_iterations=1, require_convergence=False) and the last solve to the tolerance."""
+    print(f"\n{'cells':>7} {'backend':<8} {'strategy':<21} {'iterations per solve':<24} {'factorisations':>14} "
+          f"{'reused':>6} {'rejected':>8} {'CPU s':>7} {'CPU s/solve':>11} {'last residual':>13}")
+    strategies = [("exact", False, False), ("modified", True, False), ("modified-1/sweep", True, True)]
     for backend in backends:
-        for reuse in (False, True):
+        for name, reuse, partial in strategies:
             solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), direct_backend=backend,
                                      jacobian_reuse=reuse)
             state = solver.solve(W, Kr)            # the last accepted step (also builds the patterns)
             its, facts, reused, rejected, cpu = [], 0, 0, 0, 0.0
             for k in range(sweeps):
-                res, c = cpu_solve(solver, W * (1.0 + 0.05 * 0.3 ** k) * 1.02, Kr, u_guess=state)
+                one = partial and k < sweeps - 1
+                res, c = cpu_solve(solver, W * (1.0 + 0.05 * 0.3 ** k) * 1.02, Kr, u_guess=state,
+                                   max_iterations=1 if one else None, require_convergence=not one)
                 state = res
                 its.append(res.iterations)
                 facts += res.timings["factorizations"]
                 reused += res.timings["reused_steps"]
                 rejected += res.timings["rejected_reuse"]
                 cpu += c
-            name = "modified" if reuse else "exact"
-            print(f"{mesh.n_cells:>7} {backend:<8} {name:<9} {' '.join(map(str, its)):<24} {facts:>14} "
-                  f"{reused:>6} {rejected:>8} {cpu:>7.2f} {cpu / sweeps:>11.3f}", flush=True)
+            label = f"{name}({solver.linear_solver})"
+            print(f"{mesh.n_cells:>7} {backend:<8} {label:<21} {' '.join(map(str, its)):<24} {facts:>14} "
+                  f"{reused:>6} {rejected:>8} {cpu:>7.2f} {cpu / sweeps:>11.3f} {state.residual_history[-1]:>13.2e}",
+                  flush=True)
 
 
 def main():
@@ -198,7 +207,7 @@ def main():
     ap.add_argument("--hard", action="store_true",
                     help="only the hard-case survey: Newton iterations over E, p_o, W, η, dt corners")
     ap.add_argument("--before", default=BEFORE_REVISION, help="git revision of the 'before' mechanics ('' skips)")
-    ap.add_argument("--no-gmres", action="store_true", help="skip the after-gmres rows")
+    ap.add_argument("--no-gmres", action="store_true", help="skip the after(gmres) rows")
     ap.add_argument("--no-sweeps", action="store_true", help="skip the coupling-like sweep table")
     args = ap.parse_args()
     if args.hard:
@@ -223,13 +232,11 @@ def main():
         runs = []
         if before is not None:
             runs.append(("before", "superlu", before.MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4))))
-        for backend in backends:
-            runs.append(("after", backend, MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4),
-                                                           direct_backend=backend)))
-        if not args.no_gmres:
-            runs.append(("after-gmres", backends[-1], MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4),
-                                                                       direct_backend=backends[-1],
-                                                                       linear_solver="gmres")))
+        for linear_solver in ("lu",) if args.no_gmres else ("lu", "gmres"):
+            for backend in backends:
+                runs.append(("after", backend, MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4),
+                                                               direct_backend=backend,
+                                                               linear_solver=linear_solver)))
         for code, backend, solver in runs:
             solver.solve(W, Kr)            # warm-up: operators, patterns, orderings
             for name, res, cpu, (Wc, dt, F_old) in run_cases(solver, W, Kr):
@@ -238,7 +245,7 @@ def main():
                     reference.law = solver.law
                     yardstick[key] = factor_solve_cpu(reference, res.state, Wc, Kr, dt, F_old, backend)
                 its = max(res.iterations, 1)
-                label = code if code != "before" else f"before({solver.linear_solver})"
+                label = f"{code}({solver.linear_solver})"
                 if "factorizations" in res.timings:
                     facts = res.timings["factorizations"]
                 else:                     # the before code counts only preconditioner refactorisations

@@ -119,3 +119,17 @@ def test_bad_input_raises(monkeypatch):
     with pytest.raises(ValueError):
         DirectSolver(backend="pardiso")
     assert DirectSolver(backend="auto").backend == "superlu"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_solution_does_not_depend_on_the_solver_history(backend):
+    """Equal matrices give bitwise equal solutions whatever was factorised before on the same
+    pattern (a restarted run must repeat an uninterrupted one exactly)."""
+    A = random_matrix()
+    rng = np.random.default_rng(6)
+    A2 = A.copy()
+    A2.data = A.data * (1.0 + 0.3 * rng.standard_normal(A.nnz))
+    b = rng.standard_normal(A.shape[0])
+    warm = DirectSolver("mmd", backend=backend).factorize(A).factorize(A2)
+    cold = DirectSolver("mmd", backend=backend).factorize(A2)
+    assert np.array_equal(warm.solve(b), cold.solve(b))
