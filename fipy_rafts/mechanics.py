@@ -297,15 +297,18 @@ class MechanicsResult:
     J0, phi, trC, eta : (n_cells,)   cell values (mean of the cell's face F0)
     mean_stress, shear_stress : (n_cells,)  ½ tr σ and |dev σ|/√2 of σ = J0⁻¹ P0 F0ᵀ (MPa)
     face_F : (n_faces, 2, 2)  face deformation gradients (the state for the next viscous step)
-    iterations : int
+    iterations : int   Newton corrections (reused-factor steps included)
     residual_history : list of float   relative residuals ‖R‖/S, one per Newton iterate
-    converged : bool
+    converged : bool   ‖R‖/S ≤ the solver's tolerance (False only after a partial solve)
     multipliers : (3,)  Lagrange multipliers (force/area, force/area, torque/area scale)
     state : (2 n_points + 3,)  the full Newton vector (cells, rim faces, multipliers)
     seconds : float  wall time of the solve
     continuation_steps : int  homotopy stages used (0: the direct Newton converged)
     loads : (W, Kr) cell arrays this state was solved with (the start of a continuation)
-    timings : dict  seconds spent in residual/Jacobian assembly ("assembly") and LU ("factor", "solve")
+    timings : dict  seconds spent in residual/Jacobian assembly ("assembly"), factorisations with their
+        border columns ("factor") and further solves ("solve"); counts of factorisations
+        ("factorizations"), reused-factor steps tried ("reused_steps") and rejected
+        ("rejected_reuse"), GMRES iterations ("krylov")
     """
     u: np.ndarray
     u_boundary: np.ndarray
