@@ -28,12 +28,14 @@ Unknown order and factorisation
 -------------------------------
 The unknowns are interleaved per cell, (n_0, ψ_0, n_1, ψ_1, …), and permuted once by a geometric
 nested dissection of the cells (:func:`fipy_rafts.fv_operators.nested_dissection_order`, both
-unknowns of a cell together).  SuperLU then factorises in that order (``permc_spec="NATURAL"``)
-with diagonal pivots (``diag_pivot_thresh=0``), followed by one step of iterative refinement; if the
-refined residual is not at round-off level the matrix is refactorised with threshold partial
-pivoting.  Measured on the R = 5 µm disk, one factor + solve (runs/bench_species.py): 11 ms at 2946
-cells and 60 ms at 11.7k cells, against 18–29 ms and 170–280 ms with COLAMD on FiPy's blocked
-order (fill 11.8 against 16–17 at 2946 cells); SuperLU's MMD on AᵀA + A took 58 ms and 6–7 s.
+unknowns of a cell together).  The factorisation is :class:`fipy_rafts.sparse_direct.DirectSolver`
+in that order: SuperLU with diagonal pivots (``diag_pivot_thresh=0``), or PARDISO when the optional
+pypardiso is installed, then one step of iterative refinement; if the refined residual is not at
+round-off level the matrix is refactorised by SuperLU with threshold pivoting.  Measured on the
+R = 5 µm disk, one SuperLU factor + solve: 11 ms at 2946 cells and 60 ms at 11.7k cells, against
+18–29 ms and 170–280 ms with COLAMD on FiPy's blocked order (fill 11.8 against 16–17 at 2946
+cells); SuperLU's own MMD on AᵀA + A took 58 ms and 6–7 s, ordering included
+(``runs/bench_species.py``, ``runs/bench_direct.py``).
 
 The matrix changes with every sweep (1/K_r, the convex curvature of f′ and the reaction rates are
 evaluated at the latest iterate), so a factorisation is reused only when the caller says the
@@ -48,9 +50,9 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
 
 from .fv_operators import nested_dissection_order
+from .sparse_direct import DirectSolver, DirectSolverError
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +63,7 @@ REFINED_RESIDUAL_LIMIT = 1e-10
 
 
 class PairSolveError(RuntimeError):
-    """The direct solve produced non-finite values."""
+    """The direct solve failed or produced non-finite values."""
 
 
 @dataclasses.dataclass
@@ -103,9 +105,12 @@ class PairSystem:
     Parameters
     ----------
     fmesh : fipy Mesh2D
+    backend : {"auto", "superlu", "pardiso"}
+        The direct solver (:class:`fipy_rafts.sparse_direct.DirectSolver`): PARDISO when the optional
+        pypardiso is installed, else SuperLU.
     """
 
-    def __init__(self, fmesh):
+    def __init__(self, fmesh, backend="auto"):
         interior = np.asarray(fmesh.interiorFaces)
         left, right = np.asarray(fmesh.faceCellIDs.filled(0))[:, interior]
         self.interior = interior
@@ -136,8 +141,9 @@ class PairSystem:
         self.nnz = len(unique)
         self.factor_seconds = 0.0
         self.assembly_seconds = 0.0
-        self._lu = None
-        self._matrix = None
+        #: the factorisation (the matrix is already in its fill-reducing order: "natural")
+        self.direct = DirectSolver("natural", backend=backend, diag_pivot_thresh=0.0, refine=1)
+        self._pivoting = DirectSolver("natural", backend="superlu", diag_pivot_thresh=0.1, refine=1)
 
     # ------------------------------------------------------------ assembly
     def face_sums(self, face_values):
@@ -173,23 +179,18 @@ class PairSystem:
         has not changed)."""
         t0 = time.perf_counter()
         try:
-            if not (reuse and self._lu is not None):
-                self._lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0)
-                self._matrix = A
-            lu, A = self._lu, self._matrix
-            x = lu.solve(b)
-            r = b - A @ x
-            x += lu.solve(r)
-            r = b - A @ x
+            if not (reuse and self.direct.factorized):
+                self.direct.factorize(A)
+            A = self.direct.matrix
+            x = self.direct.solve(b)
+            r = np.max(np.abs(b - A @ x))
             scale = np.max(np.abs(b)) + 1e-300
-            if not np.all(np.isfinite(x)) or np.max(np.abs(r)) > REFINED_RESIDUAL_LIMIT * scale:
+            if r > REFINED_RESIDUAL_LIMIT * scale:
                 log.debug("pair solve: refined residual %.2e with diagonal pivots; refactorising with "
-                          "partial pivoting", np.max(np.abs(r)) / scale)
-                self._lu = lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.1)
-                x = lu.solve(b)
-                x += lu.solve(b - A @ x)
-            if not np.all(np.isfinite(x)):
-                raise PairSolveError("the (n, psi) direct solve produced non-finite values")
+                          "threshold pivoting", r / scale)
+                x = self._pivoting.factorize(A).solve(b)
+        except DirectSolverError as exc:
+            raise PairSolveError(f"the (n, psi) direct solve failed: {exc}") from None
         finally:
             self.factor_seconds += time.perf_counter() - t0
         x = x[self.iperm]

@@ -196,6 +196,9 @@ class SolverConfig:
     max_sweeps: int = _f(30, "int", "sweeps per step before the step is rejected",
                          lambda n: None if n >= 1 else "must be >= 1")
     newton_tolerance: float = _f(1e-8, "", "relative nonlinear residual of the mechanics", _positive)
+    mechanics_newton: str = _f("modified", "choice", "mechanics Newton: exact (a new Jacobian every "
+                               "iteration) or modified (the LU of the last Jacobian kept while it contracts, "
+                               "across sweeps and steps; same converged answer)", choices=("exact", "modified"))
     newton_max_iterations: int = _f(20, "int", "Newton iterations per mechanics solve",
                                     lambda n: None if n >= 1 else "must be >= 1")
     linear_solver: str = _f("lu", "choice", "linear solver (Krylov options are checked against LU)",

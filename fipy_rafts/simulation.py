@@ -130,7 +130,8 @@ class Simulation:
             from .mechanics import MechanicsSolver
             mechanics = MechanicsSolver(mesh, P.shear_modulus, P.outer_pressure, self.law,
                                         radius=None, tolerance=sc.solver.newton_tolerance,
-                                        max_iterations=sc.solver.newton_max_iterations)
+                                        max_iterations=sc.solver.newton_max_iterations,
+                                        jacobian_reuse=sc.solver.mechanics_newton != "exact")
         else:
             log.info("local-linear mechanics: phi = 1 + W/(4G), no mechanics solve")
         if mode != "none" and sc.solver.fixed_stress:

@@ -178,6 +178,11 @@ class DirectSolver:
         return self._A is not None
 
     @property
+    def matrix(self):
+        """The matrix of the live factorisation (the one :meth:`solve` inverts), or None."""
+        return self._A
+
+    @property
     def fill(self) -> int:
         """Non-zeros of the factors (L + U), or −1 when the backend does not report it."""
         if self._lu is None:
