@@ -13,8 +13,9 @@ chosen reference solver as the reference and measures, for every run:
 - the errors of the observables over the run's time series after t = 0 (the
   t = 0 row is the unloaded rest state, φ = 1): activation time (peak of
   mean ξ), max φ, and peak η̄_raft/η0;
-- wall time, steps, and nonlinear iterations (sweeps for the staggered
-  solver, Newton iterations for the baseline), and where the wall time went
+- wall time, steps, and nonlinear iterations (sweeps of the accepted steps
+  for the staggered solver, every Newton iteration for the baseline, rejected
+  attempts included), and where the wall time went
   (:attr:`SolverRun.timing`).
 
 Ladder: each rung (HF, TF) multiplies the scene's cell size by HF and, for an
@@ -112,6 +113,7 @@ def run_monolithic(scene, mesh, times) -> SolverRun:
     observables after every accepted step (same columns as the staggered solver)."""
     from .baseline import MonolithicSolver
     from .observables import snapshot_observables
+    from .stepper import StepStop
 
     eta0 = scene.viscosity.eta0
     tau = scene.viscosity.tau if scene.viscosity.law == "strain-sensitive" else 0.0
@@ -134,16 +136,16 @@ def run_monolithic(scene, mesh, times) -> SolverRun:
     t0 = time.perf_counter()
     solver = MonolithicSolver(mesh, scene)
     observe(solver, None)
-    steps, status = [], "ok"
+    status = "ok"
     try:
         for t in sorted(set(float(x) for x in times if x > 0)):
-            steps += solver.advance(t, stop_times=times, callback=observe)
-    except RuntimeError as exc:
+            solver.advance(t, stop_times=times, callback=observe)
+    except StepStop as exc:
         status = f"stopped: {exc}"
     wall = time.perf_counter() - t0
     timing = dict(solver.timing, observe=observe_seconds[0])
     return SolverRun("monolithic", scene.mesh.cell_size, scene.time.tolerance, mesh, fields, _series_dict(rows),
-                     wall, len(steps), int(sum(s.iterations for s in steps)), status,
+                     wall, solver.controller.accepted, solver.newton_iterations, status,
                      dt=scene.time.dt_initial, timing=timing)
 
 

@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from fipy_rafts.bdf import bdf_step
 from fipy_rafts.baseline import LinearSolver, LinearSolverOptions, MonolithicSolver, available_methods
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.scene import scene_from_dict
@@ -32,7 +33,7 @@ def jacobian(cell_size, ordering, rim_gradient="recovered"):
     mesh = build_mesh(MeshSpec(cell_size=cell_size))
     scene = scene_from_dict({"initial": {"noise": 0.02}})
     s = MonolithicSolver(mesh, scene, ordering=ordering, rim_gradient=rim_gradient)
-    a0, a1, a2 = s._bdf(1e-3)
+    a0, a1, a2 = s.rate_coefficients(bdf_step(1, 1e-3))
     hist = s._history((a0, a1, a2))
     alpha = s.alpha(1e-3)
     t0 = time.perf_counter()

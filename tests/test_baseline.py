@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from fipy_rafts import kinetics
+from fipy_rafts.bdf import bdf_step
 from fipy_rafts.baseline.verification import mms_errors, time_series_errors
-from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, SpeciesBoundsError, homogeneous_J0,
-                                 homogeneous_curve, run_monolithic)
+from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, homogeneous_J0, homogeneous_curve,
+                                 run_monolithic)
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.scene import scene_from_dict
+from fipy_rafts.stepper import StepFailure, StepStop
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +143,7 @@ def test_complex_step_jacobian_matches_finite_differences(coarse_mesh):
     U[:, :2] = 0.05 * rng.standard_normal((s.n_nodes, 2))
     U[:, 2:] *= 1 + 0.1 * rng.standard_normal((s.n_nodes, 4))
     lam = rng.standard_normal(3)
-    a0, a1, a2 = s._bdf(2.0)
+    a0, a1, a2 = s.rate_coefficients(bdf_step(1, 2.0))
     hist = s._history((a0, a1, a2))
     alpha = s.alpha(300.0)
     R, J = s.assemble(U, lam, a0, hist, alpha)
@@ -226,11 +228,132 @@ def test_run_monolithic_and_cell_fields(coarse_mesh):
 
 
 def test_species_bounds_stop_the_run(coarse_mesh):
-    """A run whose species leave [species_min, species_max] stops with SpeciesBoundsError."""
+    """A run whose species leave [species_min, species_max] stops (the controller's range check)."""
     sc = scene_from_dict({"ligand": {"pattern": "uniform", "kernel": "step", "kernel_scale": 10.0,
                                      "amount_ratio": 10.0},
                           "solver": {"species_max": 0.3}, "time": {"dt_initial": 0.05, "adaptive": False}})
     s = MonolithicSolver(coarse_mesh, sc)
-    with pytest.raises(SpeciesBoundsError, match="xi"):
+    with pytest.raises(StepStop, match="xi left the allowed range"):
         s.advance(10.0)
     assert 0 < s.t < 10.0
+
+
+# ------------------------------------------------------------------ step control (shared with the stepper)
+class ScriptedSolver:
+    """The controller's protocol around a known trajectory y(t) = (e^{−t/τ} + 0.1 sin t + 0.2 tanh((t − 1.5)/0.05))
+    · w per entry (a fast front at t = 1.5 forces rejections); a step longer than ``fail_above`` fails
+    (StepFailure) the first time it is tried."""
+
+    def __init__(self, n, tau=0.5, fail_above=np.inf):
+        self.w = np.linspace(0.5, 1.0, n)
+        self.tau, self.fail_above = tau, fail_above
+        self.t, self._trial, self.failed = 0.0, None, False
+
+    def y(self, t):
+        return (np.exp(-t / self.tau) + 0.1 * np.sin(t) + 0.2 * np.tanh((t - 1.5) / 0.05)) * self.w
+
+    def solve_step(self, bdf):
+        if bdf.dt > self.fail_above and not self.failed:
+            self.failed = True
+            raise StepFailure("scripted failure", "newton")
+        self._trial = self.y(self.t + bdf.dt) + 1e-3 * bdf.order * bdf.dt ** 2 * self.w   # a smooth "error"
+        return bdf
+
+    def trial_vector(self):
+        return self._trial
+
+    def state_vector(self):
+        return self.y(self.t)
+
+    def accept(self, dt, t_new=None):
+        self.t = self.t + dt if t_new is None else t_new
+
+    def reject(self):
+        self._trial = None
+
+    def snapshot(self):
+        return self.t
+
+    def restore(self, t):
+        self.t = t
+
+    def species_fields(self):
+        return {"xi": self.y(self.t)}
+
+
+def _decisions(controller, n, t_end=3.0):
+    """(t, dt, error, rejected) of every accepted step of a scripted run, and the controller's counts."""
+    solver = ScriptedSolver(n, fail_above=0.3)
+    controller.start(solver.state_vector())
+    log = []
+    while solver.t < t_end - 1e-12:
+        out = controller.advance(solver, t_end)
+        log.append((solver.t, out.dt, out.error, out.rejected))
+    return log, (controller.accepted, controller.rejected)
+
+
+@pytest.mark.parametrize("norm, scheme", [("rms", "bdf2"), ("max", "bdf1")])
+def test_both_solvers_take_the_same_step_decisions(coarse_mesh, norm, scheme):
+    """The staggered Simulation's controller and the baseline's, built from one scene, are the same
+    rule: same norm and weights, tolerance, factors, limits; driven with the same trial vectors they
+    accept, reject and retry (after a failure) identically."""
+    from fipy_rafts.simulation import Simulation
+    sc = scene_from_dict({"time": {"tolerance": 1e-3, "error_norm": norm, "scheme": scheme, "dt_initial": 0.4,
+                                   "dt_max": 2.0, "growth_limit": 0.0}})
+    sim = Simulation(sc, None, mesh=coarse_mesh)
+    sim.initialise()
+    staggered = sim.controller
+    baseline = MonolithicSolver(coarse_mesh, sc).controller
+    for key in ("tolerance", "dt_min", "dt_max", "adaptive", "safety", "grow", "shrink", "failure_shrink", "norm",
+                "scheme", "dt", "species_range"):
+        assert getattr(staggered, key) == getattr(baseline, key), key
+    np.testing.assert_array_equal(staggered.weights, baseline.weights)
+    a, counts_a = _decisions(staggered, 3 * coarse_mesh.n_cells)
+    b, counts_b = _decisions(baseline, 3 * coarse_mesh.n_cells)
+    assert a == b
+    assert counts_a == counts_b and counts_a[1] >= 2          # a failure and at least one rejection
+    assert any(r > 0 for *_, r in a)
+
+
+#: regression values (this code, 93 triangles, noise 0.02, spots, fixed dt = 0.5 s to 4 s): column
+#: sums of the nodal (u1, u2, xi, mu_xi, zeta, mu_zeta) and the mean per-triangle J0, identical to the
+#: baseline's own fixed-step loop before it used the shared StepController
+FIXED_STEP_REFERENCE = {
+    "bdf1": ([0.20237163503923844, -0.18119205360949164, 5.850038525173153, 66.05890978871403,
+              0.583008945025397, 15.971072389661616], 1.187780651845726),
+    "bdf2": ([0.20237508831417145, -0.1811951442998384, 5.8496734488055, 66.05760625710221,
+              0.5830087117603885, 15.971224813176669], 1.187783994950557),
+}
+
+
+@pytest.mark.parametrize("scheme", ["bdf1", "bdf2"])
+def test_fixed_steps_through_the_controller_reproduce_the_fixed_step_results(coarse_mesh, scheme):
+    """Fixed steps (time.adaptive = false) do not depend on the controller: advance() through the
+    StepController gives the stored fixed-step results and the plain step() loop to round-off, and
+    time.scheme selects the BDF order of the steps."""
+    sc = scene_from_dict({"initial": {"noise": 0.02}, "ligand": {"pattern": "spots"},
+                          "time": {"adaptive": False, "dt_initial": 0.5, "dt_max": 0.5, "scheme": scheme}})
+    s = MonolithicSolver(coarse_mesh, sc)
+    assert s.time_scheme == scheme
+    outcomes = s.advance(4.0)
+    assert s.t == 4.0 and len(outcomes) == 8 and s.controller.accepted == 8 and s.controller.rejected == 0
+    assert [o.info.order for o in outcomes] == [1] + [2 if scheme == "bdf2" else 1] * 7
+    sums, J0 = FIXED_STEP_REFERENCE[scheme]
+    np.testing.assert_allclose(s.U.sum(axis=0), sums, rtol=1e-11, atol=1e-13)
+    assert s.cell_fields()["J0_element"].mean() == pytest.approx(J0, rel=1e-12)
+    loop = MonolithicSolver(coarse_mesh, sc)
+    for _ in range(8):
+        assert loop.step(0.5).converged
+    np.testing.assert_allclose(loop.U, s.U, rtol=0, atol=1e-12)
+
+
+def test_a_failed_newton_is_retried_at_a_quarter_step_until_dt_min(coarse_mesh):
+    """Newton failures raise StepFailure in solve_step; the controller retries at dt/4 and stops at dt_min."""
+    sc = scene_from_dict({"initial": {"noise": 0.02}, "solver": {"newton_max_iterations": 1},
+                          "time": {"dt_initial": 1.0, "dt_min": 0.01}})
+    s = MonolithicSolver(coarse_mesh, sc)
+    with pytest.raises(StepFailure, match="Newton did not converge"):
+        s.solve_step(bdf_step(1, 1.0))
+    with pytest.raises(StepStop, match="dt_min.*newton block"):
+        s.advance(10.0)
+    assert s.t == 0.0 and s.controller.rejected == 4          # 1, 1/4, 1/16, 1/64 < dt_min

@@ -11,8 +11,8 @@ Jacobian (complex-step linearisation of pointwise residuals written once).
 from .linear import LinearSolver, LinearSolverOptions, available_methods
 from .pointwise import FIELD_NAMES, PointParameters
 from .reference import homogeneous_curve, homogeneous_J0
-from .solver import MonolithicRun, MonolithicSolver, SpeciesBoundsError, StepInfo, run_monolithic
+from .solver import MonolithicRun, MonolithicSolver, StepInfo, run_monolithic
 
-__all__ = ["MonolithicSolver", "MonolithicRun", "StepInfo", "SpeciesBoundsError", "run_monolithic", "LinearSolver",
+__all__ = ["MonolithicSolver", "MonolithicRun", "StepInfo", "run_monolithic", "LinearSolver",
            "LinearSolverOptions", "available_methods", "FIELD_NAMES", "PointParameters",
            "homogeneous_J0", "homogeneous_curve"]

@@ -11,28 +11,30 @@ Discretisation
   rotation ``∫ ½(∂1u2 − ∂2u1) dA = 0`` (bordered Jacobian; each constraint row is scaled to a
   largest entry G). At a converged state λ are the reactions of the constraints (≈ 0 when the
   follower load is balanced).
-* Time: BDF1 (backward Euler) or variable-step BDF2, fully implicit: reactions, ligand source
-  α(t_{n+1}), viscosity η(tr C_{n+1}) and the follower traction all at the new time level.
-  ``Ż ≈ a0 Z_{n+1} + a1 Z_n + a2 Z_{n-1}``; BDF2 with ω = Δt_n/Δt_{n−1}:
-  ``a0 = (1+2ω)/((1+ω)Δt)``, ``a1 = −(1+ω)/Δt``, ``a2 = ω²/((1+ω)Δt)`` (the first step is BDF1).
+* Time: BDF1 (backward Euler) or variable-step BDF2 (``time.scheme``; the first step is BDF1),
+  fully implicit: reactions, ligand source α(t_{n+1}), viscosity η(tr C_{n+1}) and the follower
+  traction all at the new time level; ``Ż ≈ (a0 Z_{n+1} + a1 Z_n + a2 Z_{n−1})/Δt`` with the
+  coefficients of :func:`fipy_rafts.bdf.bdf_step` (the staggered solver's formula).
 * Newton: exact Jacobian (complex-step linearisation of the pointwise residual,
   :func:`~fipy_rafts.baseline.assembly.linearize`), backtracking line search on the
   Jacobi-scaled residual merit ``‖R_i /(|J_ii| s_f)‖₂/√n`` (``s_f`` field scales, below), and
   convergence when the scaled update ``max_f ‖δU_f‖∞ / s_f ≤ solver.newton_tolerance``.
   Field scales ``s_f = max(‖U_f‖∞, floor_f)`` with floors 10⁻³R (u), 10⁻³ (n), 10⁻³·max(G, 1/(2ε)) (μ).
-* Time-step control (``time.adaptive``): local error of BDF1 estimated from the linear
-  predictor, ``e ≈ Δt_n/(Δt_n + Δt_{n−1}) (U_{n+1} − U^{pred})`` (BDF2: ``(2/9)·(U_{n+1} − U^{pred,quad})``,
-  the constant-step factor), in a weighted RMS norm over u, ξ, ζ with ``atol_f = tol·s_f`` and
-  ``rtol = tol``; accept when ≤ 1, next ``Δt ← Δt·min(2, max(0.2, 0.9 e^{−1/(p+1)}))`` within
-  ``[dt_min, dt_max]``; a failed Newton halves the step.  ``time.growth_limit`` caps the next step
-  at c/s_max exactly as in the staggered solver (:class:`fipy_rafts.stability.GrowthRateLimit`, on
-  the triangles' centroid ξ, ζ and P1 gradients): the fully implicit step damps unresolved
-  spinodal modes just as backward Euler does there.
+* Time-step control: :class:`fipy_rafts.stepper.StepController`, the staggered solver's controller
+  with the same scene keys (``time.tolerance``, ``error_norm``, ``scheme``, ``dt_*``,
+  ``adaptive``, ``growth_limit``, ``solver.species_min/max``), so a tolerance means the same in both
+  solvers.  Its error vector y = (ξ, ζ, φ) holds the triangles' (the FiPy cells') values, cell areas
+  as rms weights: P1 centroid values of ξ and ζ and the cell φ of :meth:`MonolithicSolver.cell_fields`.
+  The growth-rate limit (:class:`fipy_rafts.stability.GrowthRateLimit`) reads the triangles'
+  centroid ξ, ζ and P1 gradients; the species range check reads the nodal ξ, ζ.  The solver
+  implements the controller's protocol (:meth:`~MonolithicSolver.solve_step`, ``trial_vector``,
+  ``state_vector``, ``accept``, ``reject``, ``snapshot``/``restore``, ``species_fields``); a failed
+  Newton raises :class:`fipy_rafts.stepper.StepFailure`.
 
 Scene keys: ``[parameters]``, ``[viscosity]`` (any registered law: the Jacobian uses its
 ``value`` and ``derivative``), ``[ligand]``, ``[initial]``, ``[time]`` (all keys), ``[solver]``
 ``newton_tolerance``, ``newton_max_iterations``, ``species_min``/``species_max`` (a run stops with
-:class:`SpeciesBoundsError`).  Staggered-only keys (``coupling*``, ``fixed_stress``,
+:class:`fipy_rafts.stepper.StepStop`).  Staggered-only keys (``coupling*``, ``fixed_stress``,
 ``max_sweeps``, ``linear_solver``, ``mechanics``) are ignored: they choose how the staggered solver
 iterates to the same backward-Euler step, not the model.  The viscous term is always kept,
 implicitly (the staggered ``mechanics = "auto"`` drops it when η/(4G) < 10⁻⁴ Δt, a change of the
@@ -75,8 +77,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from .. import kinetics
+from ..bdf import bdf_step
 from ..ligand import make_ligand
 from ..species import initial_cell_xi
+from ..stepper import TIME_SCHEMES, StepController, StepFailure
 from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
                        linearize, recovered_rim_gradient)
 from .linear import LinearSolver, LinearSolverOptions
@@ -85,11 +89,7 @@ from .pointwise import (BULK_INPUTS, MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun", "SpeciesBoundsError"]
-
-
-class SpeciesBoundsError(RuntimeError):
-    """A species left the scene's [solver.species_min, solver.species_max] (the run stops)."""
+__all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun"]
 
 
 @dataclasses.dataclass
@@ -112,7 +112,7 @@ class StepInfo:
     seconds: float
     linear_seconds: float
     assembly_seconds: float = 0.0
-    error_estimate: float | None = None
+    order: int = 1
     message: str = ""
 
 
@@ -127,7 +127,8 @@ class MonolithicSolver:
         ``scene.scene.model`` must be ``"full"`` or ``"mechanics"`` (species held fixed).
     linear_solver : LinearSolverOptions, str or None
         Options of the direct solve (a string is the ``method``).
-    time_scheme : {"bdf1", "bdf2"}
+    time_scheme : {"bdf1", "bdf2"} or None
+        The BDF order of the steps; None: the scene's ``time.scheme``.
     quadrature_order : int
     ordering : {"interleaved", "blocked"}
         Global dof numbering (node-major or field-major).
@@ -157,13 +158,14 @@ class MonolithicSolver:
     >>> cells = solver.cell_fields()                                      # doctest: +SKIP
     """
 
-    def __init__(self, mesh, scene, *, linear_solver=None, time_scheme="bdf1", quadrature_order=4,
+    def __init__(self, mesh, scene, *, linear_solver=None, time_scheme=None, quadrature_order=4,
                  ordering="interleaved", chunk_size=256, rim_gradient="recovered", body_force=None,
                  rim_traction=None, law=None):
         from skfem import MeshTri
 
-        if time_scheme not in ("bdf1", "bdf2"):
-            raise ValueError(f"time_scheme {time_scheme!r}: expected 'bdf1' or 'bdf2'")
+        time_scheme = scene.time.scheme if time_scheme is None else time_scheme
+        if time_scheme not in TIME_SCHEMES:
+            raise ValueError(f"time_scheme {time_scheme!r}: expected one of {', '.join(TIME_SCHEMES)}")
         self.mesh = mesh
         self.scene = scene
         self.prm = PointParameters.from_scene(scene, law=law)
@@ -173,7 +175,6 @@ class MonolithicSolver:
             linear_solver = LinearSolverOptions(method=linear_solver)
         self.skmesh = MeshTri(np.asarray(mesh.vertices, float).T.copy(), np.asarray(mesh.triangles).T.copy())
         self.growth_limit = None
-        self.growth_limited_steps = 0
         if scene.time.growth_limit > 0:
             from ..stability import GrowthRateLimit
             from ..viscosity import make_law
@@ -301,12 +302,17 @@ class MonolithicSolver:
         return num / np.bincount(tri.ravel(), weights=areas, minlength=self.n_nodes)
 
     def reset(self, t=0.0):
+        """The scene's initial state at time ``t``, no history, a fresh :attr:`controller`."""
         self.U, self.lam = self.initial_state()
         self.t = float(t)
         self.U_prev = None
         self.dt_prev = None
         self.steps = 0
-        self._dt_next = None
+        self.newton_iterations = 0
+        self._trial = None
+        self.controller = self._make_controller()
+        self._revision = 0
+        self._controller_revision = -1
 
     def state(self) -> dict:
         """A copy of everything :meth:`step` depends on."""
@@ -321,6 +327,8 @@ class MonolithicSolver:
         self.U_prev = None if state.get("U_prev") is None else np.array(state["U_prev"], dtype=float)
         self.dt_prev = state.get("dt_prev")
         self.steps = int(state.get("steps", 0))
+        self._trial = None
+        self._revision += 1
 
     def set_fields(self, **fields):
         """Set nodal fields by name (u1, u2, xi, mu_xi, zeta, mu_zeta) and drop the BDF history."""
@@ -329,13 +337,13 @@ class MonolithicSolver:
             self.U[:, FIELD_NAMES.index(name)] = value
         self.U_prev = None
         self.dt_prev = None
+        self._revision += 1
 
     # ------------------------------------------------------------------ assembly
-    def _bdf(self, dt):
-        if self.time_scheme == "bdf2" and self.U_prev is not None and self.dt_prev:
-            w = dt / self.dt_prev
-            return (1 + 2 * w) / ((1 + w) * dt), -(1 + w) / dt, w * w / ((1 + w) * dt)
-        return 1.0 / dt, -1.0 / dt, 0.0
+    @staticmethod
+    def rate_coefficients(bdf):
+        """(a0, a1, a2)/Δt of a :class:`fipy_rafts.bdf.BDFStep`: Ż ≈ (a0 Z_{n+1} + a1 Z_n + a2 Z_{n−1})/Δt."""
+        return bdf.a0 / bdf.dt, bdf.a1 / bdf.dt, bdf.a2 / bdf.dt
 
     def _history(self, coeffs):
         a0, a1, a2 = coeffs
@@ -495,33 +503,32 @@ class MonolithicSolver:
         return U, lam.copy(), converged, rec
 
     # ------------------------------------------------------------------ time stepping
-    def step(self, dt, t=None) -> StepInfo:
-        """Advance from ``self.t`` (``t``, if given, must equal it) to ``self.t + dt``.
+    def order(self) -> int:
+        """Order of the next fixed step: the scheme's, limited by the accepted history."""
+        return 2 if self.time_scheme == "bdf2" and self.U_prev is not None and self.dt_prev else 1
 
-        On failure (Newton not converged) the state is left unchanged and
-        ``info.converged`` is False."""
-        if t is not None and abs(t - self.t) > 1e-12 * max(1.0, abs(self.t)):
-            raise ValueError(f"step(t={t}): the solver is at t = {self.t}")
+    def _newton_step(self, bdf) -> StepInfo:
+        """Newton for the BDF step ``bdf`` from the committed state; on convergence the result is
+        kept as the trial (:meth:`accept` commits it)."""
+        if bdf.order == 2 and (self.U_prev is None or not self.dt_prev):
+            raise ValueError("BDF2 needs an accepted step behind the committed state")
         t0 = _time.perf_counter()
         lin0, asm0 = self.linear.seconds, self.assembly_seconds
-        coeffs = self._bdf(dt)
+        dt = bdf.dt
+        coeffs = self.rate_coefficients(bdf)
         hist = self._history(coeffs)
         t_new = self.t + dt
         alpha = self.alpha(t_new)
         U, lam, ok, rec = self.newton(self.U, self.lam, coeffs[0], hist, alpha)
         info = StepInfo(t=t_new, dt=dt, converged=ok, iterations=len(rec["updates"]), residuals=rec["residuals"],
                         raw_residuals=rec["raw"], updates=rec["updates"], damping=rec["damping"],
-                        multipliers=lam, seconds=_time.perf_counter() - t0,
-                        linear_seconds=self.linear.seconds - lin0,
-                        assembly_seconds=self.assembly_seconds - asm0)
-        if ok:
-            info.error_estimate = self._error_estimate(U, dt)
-            self.U_prev, self.U, self.lam = self.U, U, lam
-            self.dt_prev, self.t = dt, t_new
-            self.steps += 1
-        else:
+                        multipliers=lam, seconds=0.0, linear_seconds=self.linear.seconds - lin0,
+                        assembly_seconds=self.assembly_seconds - asm0, order=bdf.order)
+        self.newton_iterations += info.iterations
+        self._trial = (U, lam) if ok else None
+        if not ok:
             info.message = "Newton did not converge"
-        log.debug("t=%.6g dt=%.3g newton=%d conv=%s res=%s", t_new, dt, info.iterations, ok,
+        log.debug("t=%.6g dt=%.3g order=%d newton=%d conv=%s res=%s", t_new, dt, bdf.order, info.iterations, ok,
                   ["%.1e" % r for r in rec["residuals"]])
         info.seconds = _time.perf_counter() - t0
         self.timing["assembly"] += info.assembly_seconds
@@ -529,69 +536,111 @@ class MonolithicSolver:
         self.timing["other"] += info.seconds - info.assembly_seconds - info.linear_seconds
         return info
 
-    def _error_estimate(self, U_new, dt):
-        """Weighted-RMS local error estimate (None on the first step)."""
-        if self.U_prev is None or not self.dt_prev:
-            return None
-        tol = self.scene.time.tolerance
-        r = dt / self.dt_prev
-        pred = self.U + r * (self.U - self.U_prev)
-        factor = dt / (dt + self.dt_prev) if self.time_scheme == "bdf1" else 2.0 / 9.0
-        err = factor * (U_new - pred)
-        cols = [U1, U2, XI, ZETA]
-        scales = self._field_scales(self.U)[cols]
-        weight = tol * scales + tol * np.abs(U_new[:, cols])
-        return float(np.sqrt(np.mean((err[:, cols] / weight) ** 2)))
+    def solve_step(self, bdf) -> StepInfo:
+        """A trial step (:class:`fipy_rafts.bdf.BDFStep`) from the committed state, nothing committed;
+        raises :class:`~fipy_rafts.stepper.StepFailure` when Newton does not converge."""
+        info = self._newton_step(bdf)
+        if not info.converged:
+            raise StepFailure(f"Newton did not converge in {info.iterations} iterations (dt = {bdf.dt:.3g} s, "
+                              f"scaled residuals {', '.join('%.1e' % r for r in info.residuals)})", "newton",
+                              info.residuals)
+        return info
 
-    def advance(self, t_end, *, dt=None, adaptive=None, stop_times=(), callback=None):
-        """Step to ``t_end`` with the scene's step control; returns the list of accepted StepInfo.
+    def accept(self, dt, t_new=None):
+        """Commit the trial; the time becomes ``t_new`` (exactly) or t + dt."""
+        U, lam = self._trial
+        self.U_prev, self.U, self.lam = self.U, U, lam
+        self.dt_prev = float(dt)
+        self.t = self.t + dt if t_new is None else float(t_new)
+        self.steps += 1
+        self._revision += 1
+        self._trial = None
 
-        ``stop_times`` are hit exactly (output times; kernel breakpoints are added).
-        ``callback(solver, info)`` runs after every accepted step. Raises RuntimeError when the
-        step would fall below ``time.dt_min``, :class:`SpeciesBoundsError` when a nodal ξ or ζ
-        leaves ``[solver.species_min, solver.species_max]``."""
-        tc = self.scene.time
-        adaptive = tc.adaptive if adaptive is None else adaptive
-        if dt is None:
-            dt = getattr(self, "_dt_next", None) or tc.dt_initial
-        order = 1 if self.time_scheme == "bdf1" else 2
+    def reject(self):
+        self._trial = None
+
+    def snapshot(self):
+        return self.state()
+
+    def restore(self, snapshot):
+        self.set_state(snapshot)
+
+    def _vector(self, U):
+        """y = (ξ, ζ, φ) at the triangles (the FiPy cells): the step controller's error vector, the
+        same quantity as the staggered solver's (centroid values of the P1 species, cell φ)."""
+        tri = np.asarray(self.mesh.triangles)
+        return np.concatenate([U[tri, XI].mean(axis=1), U[tri, ZETA].mean(axis=1), self._cell_phi(U)])
+
+    def trial_vector(self):
+        return self._vector(self._trial[0])
+
+    def state_vector(self):
+        return self._vector(self.U)
+
+    def species_fields(self) -> dict:
+        """Nodal ξ and ζ of the committed state (a P1 field's extremes are at its nodes)."""
+        return {"xi": self.U[:, XI].copy(), "zeta": self.U[:, ZETA].copy()}
+
+    def step(self, dt, t=None) -> StepInfo:
+        """One fixed step of order :meth:`order` from ``self.t`` (``t``, if given, must equal it),
+        accepted when Newton converges; on failure the state is unchanged and ``info.converged``
+        is False."""
+        if t is not None and abs(t - self.t) > 1e-12 * max(1.0, abs(self.t)):
+            raise ValueError(f"step(t={t}): the solver is at t = {self.t}")
+        info = self._newton_step(bdf_step(self.order(), dt, self.dt_prev if self.order() == 2 else None))
+        if info.converged:
+            self.accept(dt)
+        return info
+
+    def _make_controller(self) -> StepController:
+        """The scene's step control (:class:`fipy_rafts.stepper.StepController`): ``time.tolerance``,
+        ``error_norm`` (area weights of the triangles), ``scheme``, ``dt_*``, ``adaptive``,
+        ``growth_limit`` and the species range ``solver.species_min/max``."""
+        tc, sol = self.scene.time, self.scene.solver
+        limit = (lambda solver: solver._growth_dt_limit()) if self.growth_limit is not None else None
+        return StepController(tc.tolerance, tc.dt_min, tc.dt_max, adaptive=tc.adaptive, norm=tc.error_norm,
+                              weights=np.tile(np.asarray(self.mesh.cell_areas, float), 3), scheme=self.time_scheme,
+                              dt_initial=tc.dt_initial, growth_limit=limit,
+                              species_range=(sol.species_min, sol.species_max))
+
+    def _sync_controller(self):
+        """Give the controller the solver's accepted history when the state changed behind its back
+        (fixed :meth:`step` calls, :meth:`set_state`, :meth:`set_fields`)."""
+        ctl = self.controller
+        if self._controller_revision == self._revision:
+            return
+        if self.U_prev is not None and self.dt_prev:
+            ctl.start(self._vector(self.U_prev))
+            ctl._record(self.state_vector(), self.dt_prev)
+        else:
+            ctl.start(self.state_vector())
+
+    def advance(self, t_end, *, stop_times=(), callback=None) -> list:
+        """Step to ``t_end`` under :attr:`controller` (the scene's step control, shared with the
+        staggered solver); returns the list of :class:`~fipy_rafts.stepper.StepOutcome`.
+
+        ``stop_times`` are hit exactly (output times; the kernel's breakpoints are added).
+        ``callback(solver, outcome)`` runs after every accepted step.  Raises
+        :class:`~fipy_rafts.stepper.StepStop` when the step reaches ``time.dt_min`` or a nodal ξ or ζ
+        leaves ``[solver.species_min, solver.species_max]``.  Calling it again continues with the
+        step size and history it left off with."""
+        self._sync_controller()
         marks = sorted({float(s) for s in tuple(stop_times) + tuple(self.ligand.kernel.breakpoints())
                         if self.t < s < t_end} | {float(t_end)})
         accepted = []
-        eps = 1e-12 * max(1.0, abs(t_end))
-        while self.t < t_end - eps:
-            nxt = next(m for m in marks if m > self.t + eps)
-            dt = min(dt, tc.dt_max)
-            h = min(dt, nxt - self.t)
-            if nxt - self.t - h < 1e-3 * h:
-                h = nxt - self.t
-            capped = h < dt
-            saved = self.state()
-            info = self.step(h)
-            if not info.converged:
-                dt = h / 2
-                if dt < tc.dt_min:
-                    raise RuntimeError(f"t = {self.t:g}: step fell below dt_min = {tc.dt_min:g} ({info.message})")
-                log.info("t=%g: Newton failed at dt=%g, halving", self.t, h)
-                continue
-            if adaptive and info.error_estimate is not None:
-                e = max(info.error_estimate, 1e-10)
-                factor = min(2.0, max(0.2, 0.9 * e ** (-1.0 / (order + 1))))
-                if e > 1.0 and h > tc.dt_min * (1 + 1e-9):
-                    self.set_state(saved)
-                    dt = max(h * factor, tc.dt_min)
-                    log.debug("t=%g: step %g rejected (error %.3g)", self.t, h, e)
-                    continue
-                dt = max(dt, h * factor) if capped else h * factor
-            limit = self._growth_dt_limit() if adaptive else np.inf
-            if limit < dt:
-                dt = max(limit, tc.dt_min)
-                self.growth_limited_steps += 1
-            self._dt_next = dt
-            accepted.append(info)
-            self._check_species_bounds()
-            if callback is not None:
-                callback(self, info)
+        for mark in marks:
+            while self.t < mark - 1e-12 * max(1.0, abs(mark)):
+                t0 = _time.perf_counter()
+                parts0 = self.timing["assembly"] + self.timing["linear"] + self.timing["other"]
+                try:
+                    outcome = self.controller.advance(self, mark)
+                finally:
+                    parts = self.timing["assembly"] + self.timing["linear"] + self.timing["other"] - parts0
+                    self.timing["other"] += _time.perf_counter() - t0 - parts
+                    self._controller_revision = self._revision
+                accepted.append(outcome)
+                if callback is not None:
+                    callback(self, outcome)
         return accepted
 
     def _growth_dt_limit(self):
@@ -605,19 +654,16 @@ class MonolithicSolver:
         xi, zeta = self.U[tri, XI].mean(axis=1), self.U[tri, ZETA].mean(axis=1)
         return self.growth_limit.dt_limit(xi, zeta, np.maximum(norms[0], norms[1]))
 
-    def _triangle_gradients(self, cols):
-        """P1 gradients (constant per triangle) of the nodal fields ``cols``: shape (len(cols), 2, n)."""
+    def _triangle_gradients(self, cols, U=None):
+        """P1 gradients (constant per triangle) of the nodal fields ``cols`` of U (default: the
+        committed state): shape (len(cols), 2, n)."""
+        U = self.U if U is None else U
         T0 = self.elem.T[:, 0]  # (n, a, m): basis gradients, constant on P1 triangles
-        return np.einsum("eak,eai->ike", T0[..., 1:3], self.U[self.elem.nodes][..., cols])
+        return np.einsum("eak,eai->ike", T0[..., 1:3], U[self.elem.nodes][..., cols])
 
-    def _check_species_bounds(self):
-        """Stop (SpeciesBoundsError) when a nodal ξ or ζ leaves [solver.species_min, species_max]."""
-        lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
-        for name, col in (("xi", XI), ("zeta", ZETA)):
-            vmin, vmax = float(self.U[:, col].min()), float(self.U[:, col].max())
-            if vmin < lo or vmax > hi:
-                raise SpeciesBoundsError(f"t = {self.t:g}: {name} in [{vmin:.4g}, {vmax:.4g}] left "
-                                         f"[solver.species_min, species_max] = [{lo:g}, {hi:g}]")
+    def _cell_phi(self, U):
+        """φ = 1/det F0 at the triangles of nodal fields U."""
+        return kinematics(self._triangle_gradients([U1, U2], U))["phi"]
 
     # ------------------------------------------------------------------ outputs
     def nodal_fields(self) -> dict:
@@ -637,6 +683,7 @@ class MonolithicSolver:
         p = self.prm
         out = {"xi": cent[:, XI], "zeta": cent[:, ZETA], "mu_xi": cent[:, MU_XI], "mu_zeta": cent[:, MU_ZETA],
                "u1": cent[:, U1], "u2": cent[:, U2], "J0": k["J"], "phi": k["phi"], "trC": k["trC"],
+               "J0_element": k["J"], "phi_element": k["phi"],
                "eta": eta_of_trC(p.law, k["trC"]),
                "Kr": kinetics.remodelling_jacobian(cent[:, XI], cent[:, ZETA], p.density_ratio, p.xi0, p.zeta0),
                "area": np.asarray(self.mesh.cell_areas).copy()}
