@@ -1,20 +1,25 @@
-"""Benchmark of the monolithic baseline's Newton linear solve (and of its assembly).
+"""Benchmark of the monolithic baseline's Newton linear solve and of its assembly.
 
-Builds the bordered Jacobian of one coupled step (spots source, noisy ξ, follower load,
-strain-sensitive η) on the default Gmsh disk and factorises/solves it with SuperLU under
+Default mode: builds the bordered Jacobian of one coupled step (spots source, noisy ξ, follower
+load, strain-sensitive η) on the default Gmsh disk and factorises/solves it with SuperLU under
 several column orderings, pivot thresholds, SymmetricMode, equilibration and dof numberings,
 plus the optional solvers that are installed.  Prints one table row per setting: wall time of
 factorise + solve (best of ``--repeat``), the relative residual ‖Jx + R‖/‖R‖ and the fill
-(nnz(L) + nnz(U)) / nnz(J).
+(nnz(L) + nnz(U)) / nnz(J).  Columns ``jac`` and ``res`` are the assembly times of the Jacobian
+(with the residual) and of the residual alone.  Settings that take longer than ``--skip-after``
+seconds on the first try are not repeated.
+
+``--assembly``: assembly against linear solve per Newton iteration, for the coupled step
+(model ``full``) and for given species (model ``mechanics``: the mechanics-only system, and
+``unknowns="all"``, the six-field system with frozen species rows): best of ``--repeat`` of the
+Jacobian assembly (wall and CPU seconds), the residual assembly, factorise + solve, and the ratio
+assembly/LU (CPU); then a coupled step's split of ``MonolithicSolver.timing`` (wall) and its CPU time.
 
 Usage (from the repository root)::
 
     OMP_NUM_THREADS=1 python runs/bench_baseline.py --cell-size 0.25
     OMP_NUM_THREADS=1 python runs/bench_baseline.py --cell-size 0.35 0.25 0.177 0.125 0.095 --only-default
-
-Settings that take longer than ``--skip-after`` seconds on the first try are not repeated.
-Columns ``jac`` and ``res`` are the assembly times of the Jacobian (with the residual) and of the
-residual alone.
+    OMP_NUM_THREADS=1 python runs/bench_baseline.py --assembly --cell-size 0.5 0.25 0.125 --repeat 5
 """
 from __future__ import annotations
 
@@ -45,6 +50,47 @@ def jacobian(cell_size, ordering, rim_gradient="recovered"):
     return mesh, s, R, J, t_jac, t_res
 
 
+def _best(func, repeat):
+    """(best wall, best CPU) seconds of ``repeat`` calls, and the last result."""
+    wall = cpu = np.inf
+    out = None
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = func()
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return wall, cpu, out
+
+
+def assembly_table(cell_sizes, repeat):
+    print(f"{'triangles':>9s} {'model':13s} {'unknowns':>8s} {'jac wall':>9s} {'jac cpu':>8s} {'res cpu':>8s} "
+          f"{'LU wall':>8s} {'LU cpu':>8s} {'jac/LU':>6s}")
+    cases = (("full", "auto", {"initial": {"noise": 0.02}}),
+             ("mechanics", "auto", {"scene": {"model": "mechanics"}}),
+             ("mechanics", "all", {"scene": {"model": "mechanics"}}))
+    for cell_size in cell_sizes:
+        mesh = build_mesh(MeshSpec(cell_size=cell_size))
+        for model, unknowns, settings in cases:
+            s = MonolithicSolver(mesh, scene_from_dict(settings), unknowns=unknowns)
+            if model == "mechanics":
+                s.set_fields(xi=0.1 + 0.05 * np.cos(np.asarray(s.skmesh.p)[0]))
+            a0, a1, a2 = s.rate_coefficients(bdf_step(1, 1e-3))
+            hist, alpha = s._history((a0, a1, a2)), s.alpha(1e-3)
+            jw, jc, (R, J) = _best(lambda: s.assemble(s.U, s.lam, a0, hist, alpha), repeat)
+            _, rc, _ = _best(lambda: s.assemble(s.U, s.lam, a0, hist, alpha, want_jacobian=False), repeat)
+            lw, lc, _ = _best(lambda: s.linear.solve(J, -R), repeat)
+            label = model + ("" if unknowns == "auto" else "/all")
+            print(f"{mesh.n_cells:9d} {label:13s} {s.size:8d} {jw:8.4f}s {jc:7.4f}s {rc:7.4f}s {lw:7.4f}s {lc:7.4f}s "
+                  f"{jc / lc:6.2f}", flush=True)
+        s = MonolithicSolver(mesh, scene_from_dict({"initial": {"noise": 0.02}}))
+        s.step(1e-3)                                   # warm-up (cached geometry)
+        s.timing = dict.fromkeys(s.timing, 0.0)
+        c0 = time.process_time()
+        iterations = sum(s.step(1e-3).iterations for _ in range(2))
+        parts = "  ".join(f"{k} {v / 2:.3f} s" for k, v in s.timing.items())
+        print(f"{mesh.n_cells:9d} coupled step (dt = 1e-3 s, mean of 2 after a warm-up, {iterations / 2:g} Newton "
+              f"iterations): wall {parts}; cpu {(time.process_time() - c0) / 2:.3f} s", flush=True)
+
+
 def settings(full):
     """The compared settings: (dof numbering, LinearSolverOptions)."""
     out = [("interleaved", LinearSolverOptions())]                                  # the default
@@ -68,7 +114,11 @@ def main(argv=None):
     ap.add_argument("--skip-after", type=float, default=5.0)
     ap.add_argument("--only-default", action="store_true", help="only the default setting (size scans)")
     ap.add_argument("--full", action="store_true", help="also SuperLU's MMD orderings (slow: minutes)")
+    ap.add_argument("--assembly", action="store_true", help="assembly against linear solve (module docstring)")
     args = ap.parse_args(argv)
+    if args.assembly:
+        assembly_table(args.cell_size, args.repeat)
+        return
     print(f"# optional solvers installed: {', '.join(available_methods())}")
     print(f"{'triangles':>9s} {'unknowns':>8s} {'numbering':11s} {'setting':44s} {'LU+solve':>9s} "
           f"{'rel.res':>8s} {'fill':>5s} {'jac':>6s} {'res':>6s}")

@@ -109,7 +109,8 @@ def test_manufactured_mechanics_dead_rim_load(mms_meshes):
     """Finite strain (|∇u| ~ 0.13), K_r and W from a wavy ξ, rigid modes removed, manufactured
     body force and rim traction (p_o = 0): P1 orders 2 (L2) and 1 (H1)."""
     rate_l2, rate_h1 = 2.0, 1.0
-    hs, l2, h1, _, _ = mms_errors(mms_meshes, outer_pressure=0.0)
+    r = mms_errors(mms_meshes, outer_pressure=0.0)
+    hs, l2, h1 = r["h"], r["l2"], r["h1"]
     assert np.all(observed_rates(hs, l2) > rate_l2 - 0.2), (l2, observed_rates(hs, l2))
     assert np.all(observed_rates(hs, h1) > rate_h1 - 0.1), (h1, observed_rates(hs, h1))
     assert l2[-1] / l2[0] < 0.1
@@ -119,25 +120,34 @@ def test_manufactured_mechanics_follower_rim_load(mms_meshes):
     """Same with the follower traction p_o (1 + u_R/R)/J0 (p_o = 0.5 MPa), det F0 on the rim from
     the patch-recovered gradient: orders 2 (L2, and at the nodes) and 1 (H1)."""
     rate_l2, rate_h1 = 2.0, 1.0
-    hs, l2, h1, nodal, _ = mms_errors(mms_meshes, outer_pressure=0.5)
+    r = mms_errors(mms_meshes, outer_pressure=0.5)
+    hs, l2, h1, nodal = r["h"], r["l2"], r["h1"], r["nodal"]
     assert np.all(observed_rates(hs, l2) > rate_l2 - 0.2), (l2, observed_rates(hs, l2))
     assert np.all(observed_rates(hs, nodal) > rate_l2 - 0.2), (nodal, observed_rates(hs, nodal))
     assert np.all(observed_rates(hs, h1) > rate_h1 - 0.1)
+    # the cell phi of the observables (recovered gradient) is second order in the max norm, rim included
+    # (measured 1.9, 2.0; the per-triangle P1 phi: 1.0, 0.7)
+    assert np.all(observed_rates(hs, r["phi"]) > 1.8), (r["phi"], observed_rates(hs, r["phi"]))
+    assert np.all(observed_rates(hs, r["phi_element"]) < 1.3), observed_rates(hs, r["phi_element"])
 
 
 def test_follower_rim_load_with_element_gradient_is_first_order(mms_meshes):
     """Why the recovered gradient is the default: with the adjacent triangle's P1 gradient in
     det F0 the nodal error of u falls only like h (observed ≈ 1.15 on the finest pair)."""
-    hs, l2, h1, nodal, _ = mms_errors(mms_meshes, rim_gradient="element", outer_pressure=0.5)
-    assert observed_rates(hs, nodal)[-1] < 1.5, (nodal, observed_rates(hs, nodal))
+    r = mms_errors(mms_meshes, rim_gradient="element", outer_pressure=0.5)
+    assert observed_rates(r["h"], r["nodal"])[-1] < 1.5, (r["nodal"], observed_rates(r["h"], r["nodal"]))
 
 
 # ------------------------------------------------------------------ Jacobian and Newton
-def test_complex_step_jacobian_matches_finite_differences(coarse_mesh):
+@pytest.mark.parametrize("model", ["full", "mechanics"])
+def test_assembled_jacobian_matches_finite_differences(coarse_mesh, model):
     """The assembled Jacobian (incl. degenerate mobility, strain-sensitive η, follower rim and
-    the bordered rigid-mode rows) against central differences of the residual."""
-    sc = scene_from_dict({"parameters": {"mobility_law": "degenerate"}, "viscosity": {"eta0": 0.5}})
+    the bordered rigid-mode rows; for given species the element-integrated mechanics-only system)
+    against central differences of the residual."""
+    sc = scene_from_dict({"scene": {"model": model}, "parameters": {"mobility_law": "degenerate"},
+                          "viscosity": {"eta0": 0.5}})
     s = MonolithicSolver(coarse_mesh, sc)
+    assert s.mechanics_only == (model == "mechanics")
     rng = np.random.default_rng(3)
     U = s.U.copy()
     U[:, :2] = 0.05 * rng.standard_normal((s.n_nodes, 2))
@@ -153,24 +163,94 @@ def test_complex_step_jacobian_matches_finite_differences(coarse_mesh):
     res = []
     for sign in (1, -1):
         x = x0 + sign * eps * v
-        res.append(s.assemble(s._unflatten(x[:s.n_field_dofs]), x[s.n_field_dofs:], a0, hist, alpha,
+        res.append(s.assemble(s._unflatten(x[:s.n_field_dofs], U), x[s.n_field_dofs:], a0, hist, alpha,
                               want_jacobian=False)[0])
     fd = (res[0] - res[1]) / (2 * eps)
     assert np.max(np.abs(fd - J @ v)) < 1e-8 * np.max(np.abs(J @ v))
 
 
+@pytest.mark.parametrize("settings", [
+    {},
+    {"parameters": {"mobility_law": "degenerate"}, "viscosity": {"law": "strain-sensitive", "eta0": 0.5, "tau": 5.0}},
+    {"parameters": {"include_zeta": False}},
+    {"scene": {"model": "mechanics"}},
+])
+def test_blockwise_jacobian_equals_the_complex_step_of_the_residual(settings):
+    """bulk_jacobian (analytic species/mu rows, complex step of the stress in grad u only) against the
+    complex step of bulk_residual in every input, at random states: the same D to round-off."""
+    from fipy_rafts.baseline.assembly import linearize
+    from fipy_rafts.baseline.jacobian import bulk_jacobian
+    from fipy_rafts.baseline.pointwise import BULK_INPUTS, PointParameters, bulk_residual
+    prm = PointParameters.from_scene(scene_from_dict(settings))
+    rng = np.random.default_rng(1)
+    n, q = 5, 6
+    Z = rng.standard_normal((n, q, 6, 3))
+    Z[..., 0:2, 1:3] *= 0.1
+    Z[..., 2, 0] = 0.1 + 0.3 * rng.random((n, q))
+    Z[..., 4, 0] = 0.01 + 0.3 * rng.random((n, q))
+    hist, alpha, body, a0 = rng.standard_normal((6, 3, n, q)), rng.random((n, q)), rng.standard_normal((2, n, q)), 3.0
+    Res, D = bulk_jacobian(np.ascontiguousarray(np.moveaxis(Z, (2, 3), (0, 1))), a0, hist, alpha, prm, body)
+    Rc, M = linearize(lambda Zc: bulk_residual(Zc, a0, hist[:, :, None], alpha[None], prm, body[:, None]), Z, True,
+                      BULK_INPUTS)
+    np.testing.assert_allclose(np.transpose(D, (4, 5, 1, 3, 0, 2)), M, rtol=0, atol=1e-14 * np.abs(M).max())
+    np.testing.assert_allclose(np.moveaxis(Res, (0, 1), (2, 3)), Rc, rtol=0, atol=1e-13 * np.abs(Rc).max())
+    # P1 elements: grad u the same at an element's points, A and B evaluated once per element
+    Zu, hu = Z.copy(), hist.copy()
+    Zu[..., 0:2, 1:3] = Z[:, :1, 0:2, 1:3]
+    hu[0:2, 1:3] = hist[0:2, 1:3, :, :1]
+    Zu = np.ascontiguousarray(np.moveaxis(Zu, (2, 3), (0, 1)))
+    np.testing.assert_allclose(bulk_jacobian(Zu, a0, hu, alpha, prm, body, uniform_gradient=True)[1],
+                               bulk_jacobian(Zu, a0, hu, alpha, prm, body)[1], rtol=1e-13, atol=1e-15)
+    Rm, Dm = bulk_jacobian(np.ascontiguousarray(np.moveaxis(Z, (2, 3), (0, 1))), a0, hist, alpha, prm, body,
+                           mechanics_only=True)
+    assert Dm.shape[:4] == (2, 3, 2, 3)
+    np.testing.assert_array_equal(Dm, D[:2, :, :2])
+
+
+def test_mechanics_model_solves_only_the_mechanics_fields(mms_meshes):
+    """scene.model = "mechanics": u1, u2 and the multipliers are the only unknowns (a third of the
+    coupled system), and its u equals the six-field step's with frozen species rows (which also
+    solves the chemical potentials the mechanics does not read)."""
+    from fipy_rafts.baseline.manufactured import ManufacturedMechanics
+    sc = scene_from_dict({"parameters": {"outer_pressure": 0.5}, "viscosity": {"eta0": 0.3}})
+    mms = ManufacturedMechanics()
+    fast, full = mms.solver(mms_meshes[0], sc), mms.solver(mms_meshes[0], sc, unknowns="all")
+    assert fast.mechanics_only and not full.mechanics_only
+    assert fast.size == 2 * fast.n_nodes + 3 and full.size == 6 * full.n_nodes + 3
+    for dt in (0.5, 0.5):
+        assert fast.step(dt).converged and full.step(dt).converged
+    np.testing.assert_allclose(fast.U[:, [0, 1, 2, 4]], full.U[:, [0, 1, 2, 4]], rtol=0, atol=1e-11)   # u, xi, zeta
+    assert np.abs(fast.U[:, :2]).max() > 0.1
+
+
+def test_recovered_gradient_is_exact_for_linear_fields(coarse_mesh):
+    """The patch fit reproduces linear u: the cell phi of a homogeneous deformation is exact."""
+    s = MonolithicSolver(coarse_mesh, scene_from_dict({}))
+    X = np.asarray(s.skmesh.p)
+    G = np.array([[0.05, 0.02], [-0.01, 0.08]])
+    s.U[:, 0:2] = (G @ X).T + 0.3
+    grad = s.recovered_gradient()
+    np.testing.assert_allclose(grad, np.broadcast_to(G[:, :, None], grad.shape), atol=1e-13)
+    c = s.cell_fields()
+    np.testing.assert_allclose(c["phi"], 1 / np.linalg.det(np.eye(2) + G), rtol=1e-13)
+    np.testing.assert_allclose(c["phi"], c["phi_element"], rtol=1e-13)
+
+
 def test_newton_converges_quadratically(mms_meshes):
-    """Residual history of a large-load step (u = 0 -> |∇u| ~ 0.13 with follower load): the
-    convergence order log(r_{k+1}/r_k)/log(r_k/r_{k-1}) of the last iterations above round-off is
-    ≈ 2, and r_{k+1} ≤ C r_k² with one C."""
-    *_, infos = mms_errors(mms_meshes[1:2], outer_pressure=0.5)
-    r = np.array(infos[0].residuals)
+    """A large-load step (u = 0 -> |∇u| ~ 0.13 with follower load; the mechanics-only system): the
+    convergence order log(d_{k+1}/d_k)/log(d_k/d_{k-1}) of the scaled Newton corrections d_k (the
+    error of the iterates) is ≈ 2 over the last iterations, d_{k+1} ≤ C d_k² with one C, and the
+    residual's last order is ≈ 2."""
+    info = mms_errors(mms_meshes[1:2], outer_pressure=0.5)["infos"][0]
+    d = np.array(info.updates)
+    assert len(d) >= 4, d
+    p = convergence_orders(d)
+    assert np.all(p[-2:] > 1.7), (d, p)
+    q = d[1:] / d[:-1] ** 2
+    assert np.max(q[-2:]) < 0.1, (d, q)
+    r = np.array(info.residuals)
     r = r[r > 1e-12]                       # above the round-off floor
-    assert len(r) >= 4, r
-    p = convergence_orders(r)
-    assert np.all(p[-2:] > 1.7), (r, p)
-    q = r[1:] / r[:-1] ** 2
-    assert np.max(q[-2:]) < 1.0, (r, q)
+    assert convergence_orders(r)[-1] > 1.7, r
 
 
 def test_coupled_step_newton_quadratic(coarse_mesh):

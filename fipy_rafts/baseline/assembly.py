@@ -30,7 +30,8 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["QuadratureData", "element_data", "facet_data", "linearize", "element_residuals", "element_matrices",
-           "recovered_rim_gradient", "SparsePattern", "dof_map"]
+           "test_trial_products",
+           "patch_gradient_weights", "recovered_rim_gradient", "SparsePattern", "dof_map"]
 
 COMPLEX_STEP = 1e-30
 
@@ -143,65 +144,96 @@ def element_residuals(T, dx, Res):
     return np.einsum("eqam,eq,eqim->eai", T, dx, Res, optimize=True)
 
 
-def element_matrices(T, dx, M, T_trial=None):
+def test_trial_products(T, dx, T_trial=None):
+    """C[e, a·b, q·m·l] = dx T[e,q,a,m] T'[e,q,b,l] (T' = ``T_trial`` or T): the geometric factor of
+    :func:`element_matrices`, fixed for a mesh (solvers keep it)."""
+    T_trial = T if T_trial is None else T_trial
+    n, q, na = T.shape[:3]
+    Tw = T * dx[:, :, None, None]
+    return np.einsum("eqam,eqbl->eabqml", Tw, T_trial).reshape(n, na * T_trial.shape[2], q * 9)
+
+
+def element_matrices(T, dx, M, T_trial=None, products=None):
     """K[e, a, i, b, j] = Σ_q dx T[e,q,a,m] M[e,q,m,l,i,j] T'[e,q,b,l], as one batched matmul
-    (T' = ``T_trial`` or T)."""
+    (T' = ``T_trial`` or T; ``products`` the precomputed :func:`test_trial_products`)."""
     T_trial = T if T_trial is None else T_trial
     n, q, na = T.shape[:3]
     nb = T_trial.shape[2]
     nf = M.shape[-1]
-    Tw = T * dx[:, :, None, None]
-    C = np.einsum("eqam,eqbl->eabqml", Tw, T_trial).reshape(n, na * nb, q * 9)
+    C = test_trial_products(T, dx, T_trial) if products is None else products
     K = np.matmul(C, M.reshape(n, q * 9, nf * nf)).reshape(n, na, nb, nf, nf)
     return K.transpose(0, 1, 3, 2, 4)
+
+
+def patch_gradient_weights(vertices, triangles, elements, points):
+    """Weights of the patch-recovered gradient at ``points`` in the triangles ``elements``.
+
+    The patch of a triangle is its own three nodes, then (in increasing order) every other node of
+    the triangles that share a vertex with it.  A quadratic ``p(x) = c · (1, ξ, η, ξ², ξη, η²)``
+    (ξ, η the coordinates about the patch centre, scaled by the patch size) is fitted to the nodal
+    values in least squares; ∇p at the points is linear in the nodal values.  The fit reproduces
+    quadratics, so ∇p = ∇u + O(h²) for a smooth u given at the nodes (the P1 gradient is only
+    O(h)), and linear fields exactly.
+
+    Parameters
+    ----------
+    vertices : (n_nodes, 2)
+    triangles : (n_triangles, 3)
+    elements : (n,) the triangle of each row
+    points : (n, q, 2)
+
+    Returns
+    -------
+    weights : (n, q, P, 2), ∇p(points[e, k]) = Σ_p weights[e, k, p] · U[nodes[e, p]]
+    nodes : (n, P), the patch nodes, the triangle's own first; short patches are padded with
+        their first node and zero weights
+    """
+    vertices = np.asarray(vertices, float)
+    triangles = np.asarray(triangles)
+    elements = np.asarray(elements)
+    n_tri, n_nodes = len(triangles), len(vertices)
+    incidence = sp.csr_matrix((np.ones(3 * n_tri), (np.repeat(np.arange(n_tri), 3), triangles.ravel())),
+                              shape=(n_tri, n_nodes))
+    patch = ((incidence[elements] @ incidence.T) @ incidence).tocsr()
+    patch.sort_indices()
+    row = np.repeat(np.arange(len(elements)), np.diff(patch.indptr))
+    own = triangles[elements]
+    others = ~np.any(patch.indices[:, None] == own[row], axis=1)
+    o_nodes, o_row = patch.indices[others], row[others]
+    count = np.bincount(o_row, minlength=len(elements))
+    P = 3 + int(count.max())
+    nodes = np.repeat(own[:, :1], P, axis=1)
+    nodes[:, :3] = own
+    position = np.arange(len(o_nodes)) - (np.cumsum(count) - count)[o_row]
+    nodes[o_row, 3 + position] = o_nodes
+    valid = np.arange(P)[None, :] < (3 + count)[:, None]
+    pts = vertices[nodes]                                          # (n, P, 2)
+    centre = np.sum(pts * valid[..., None], axis=1) / (3 + count)[:, None]
+    size = np.max(np.linalg.norm(pts - centre[:, None], axis=-1) * valid, axis=1)
+    x, y = np.moveaxis((pts - centre[:, None]) / size[:, None, None], -1, 0)
+    A = np.stack([np.ones_like(x), x, y, x ** 2, x * y, y ** 2], axis=-1) * valid[..., None]
+    Ainv = np.linalg.pinv(A)                                       # (n, 6, P); zero rows get zero weights
+    xq, yq = np.moveaxis((np.asarray(points, float) - centre[:, None]) / size[:, None, None], -1, 0)   # (n, q)
+    c = [Ainv[:, None, i, :] for i in range(6)]                    # (n, 1, P)
+    gx = (c[1] + 2 * xq[..., None] * c[3] + yq[..., None] * c[4]) / size[:, None, None]
+    gy = (c[2] + xq[..., None] * c[4] + 2 * yq[..., None] * c[5]) / size[:, None, None]
+    return np.stack([gx, gy], axis=-1), nodes
 
 
 def recovered_rim_gradient(data: QuadratureData, vertices, triangles):
     """Trial functions on the rim with a patch-recovered gradient (second-order accurate).
 
-    For each rim facet, the patch is every node of the triangles that share a vertex with the
-    facet's triangle.  A quadratic ``p(x) = c · (1, ξ, η, ξ², ξη, η²)`` (ξ, η coordinates scaled by
-    the patch size about its centre) is fitted to the nodal values in least squares, and ∇p at
-    the facet's quadrature points replaces the triangle's constant P1 gradient; the value stays
-    the P1 trace.  The fit reproduces quadratics, so ∇p = ∇u + O(h²) (the P1 gradient at the rim
-    is only O(h)), and linear fields exactly (homogeneous states stay exact).
+    For each rim facet, ∇u at its quadrature points is the gradient of the quadratic patch fit of
+    :func:`patch_gradient_weights` over the facet's triangle, replacing the triangle's constant P1
+    gradient; the value stays the P1 trace.  Linear fields stay exact (homogeneous states).
 
-    Returns a copy of ``data`` with ``T_trial`` (n, q, P, 3) and ``nodes_trial`` (n, P); short
-    patches are padded with zero weights on their first node.
+    Returns a copy of ``data`` with ``T_trial`` (n, q, P, 3) and ``nodes_trial`` (n, P).
     """
-    triangles = np.asarray(triangles)
-    vertices = np.asarray(vertices, float)
-    n_nodes = len(vertices)
-    node_tris = [[] for _ in range(n_nodes)]
-    for t, tri in enumerate(triangles):
-        for v in tri:
-            node_tris[v].append(t)
-    patches = []
-    for e in data.element:
-        tris = set()
-        for v in triangles[e]:
-            tris.update(node_tris[v])
-        nodes = set(triangles[e].tolist())
-        others = sorted(set(triangles[list(tris)].ravel().tolist()) - nodes)
-        patches.append(list(triangles[e]) + others)     # the triangle's own nodes first
-    P = max(len(p) for p in patches)
+    weights, nodes_trial = patch_gradient_weights(vertices, triangles, data.element, data.X)
     n, q = data.dx.shape
-    T_trial = np.zeros((n, q, P, 3))
-    nodes_trial = np.zeros((n, P), dtype=np.int64)
-    for f, patch in enumerate(patches):
-        pts = vertices[patch]
-        centre = pts.mean(axis=0)
-        h = np.max(np.linalg.norm(pts - centre, axis=1))
-        xi, eta = ((pts - centre) / h).T
-        A = np.stack([np.ones_like(xi), xi, eta, xi ** 2, xi * eta, eta ** 2], axis=1)
-        Ainv = np.linalg.pinv(A)                        # (6, k)
-        xq, eq = ((data.X[f] - centre) / h).T           # (q,)
-        k = len(patch)
-        T_trial[f, :, :k, 1] = (Ainv[1][None] + 2 * xq[:, None] * Ainv[3][None] + eq[:, None] * Ainv[4][None]) / h
-        T_trial[f, :, :k, 2] = (Ainv[2][None] + xq[:, None] * Ainv[4][None] + 2 * eq[:, None] * Ainv[5][None]) / h
-        T_trial[f, :, :3, 0] = data.T[f, :, :, 0]       # P1 trace values (own nodes first)
-        nodes_trial[f, :k] = patch
-        nodes_trial[f, k:] = patch[0]
+    T_trial = np.zeros((n, q, nodes_trial.shape[1], 3))
+    T_trial[..., 1:3] = weights
+    T_trial[:, :, :3, 0] = data.T[..., 0]         # P1 trace values (own nodes first)
     if not np.array_equal(nodes_trial[:, :3], data.nodes):
         raise RuntimeError("rim patch: triangle nodes out of order")
     return dataclasses.replace(data, T_trial=T_trial, nodes_trial=nodes_trial)

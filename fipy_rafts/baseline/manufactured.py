@@ -52,6 +52,11 @@ class ManufacturedMechanics:
         g21 = -c * k2 * np.sin(k * X[1]) * np.sin(k2 * X[0])
         return np.stack([np.stack([g11, g12]), np.stack([g21, g22])])
 
+    def phi(self, X):
+        """φ* = 1/det(I + ∇u*)."""
+        g = self.grad_u(X)
+        return 1.0 / ((1 + g[0, 0]) * (1 + g[1, 1]) - g[0, 1] * g[1, 0])
+
     def xi(self, X):
         k = np.pi / self.radius
         return self.xi_mean + self.xi_amplitude * np.cos(k * X[0]) * np.cos(k * X[1])

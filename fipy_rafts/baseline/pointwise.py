@@ -150,13 +150,13 @@ def kinematics(grad_u, grad_u_rate=None):
     return out
 
 
-def nominal_stress(grad_u, grad_u_rate, W, eta, G):
-    """P0 = G(F0 − φ²F0⁻ᵀ) + Wφ F0⁻ᵀ + 2η(D0 − (φ̇/φ) I) F0⁻ᵀ, as nested tuples P[a][b].
-
-    ``eta`` is a callable of tr C (or None for no viscosity)."""
+def stress_parts(grad_u, grad_u_rate, eta, G):
+    """The parts of P0 = A + W B: A = G(F0 − φ²F0⁻ᵀ) + 2η(D0 − (φ̇/φ) I) F0⁻ᵀ and B = φ F0⁻ᵀ
+    (nested tuples [a][b]), and the kinematics.  ``eta`` is a callable of tr C (or None: no viscosity)."""
     k = kinematics(grad_u, grad_u_rate if eta is not None else None)
     F, FiT, phi = k["F"], k["FinvT"], k["phi"]
-    P = [[G * (F[a][b] - phi ** 2 * FiT[a][b]) + W * phi * FiT[a][b] for b in range(2)] for a in range(2)]
+    A = [[G * (F[a][b] - phi ** 2 * FiT[a][b]) for b in range(2)] for a in range(2)]
+    B = [[phi * FiT[a][b] for b in range(2)] for a in range(2)]
     if eta is not None:
         L = k["L"]
         e = eta(k["trC"])
@@ -164,8 +164,21 @@ def nominal_stress(grad_u, grad_u_rate, W, eta, G):
         V = [[0.5 * (L[a][b] + L[b][a]) - (dil if a == b else 0.0) for b in range(2)] for a in range(2)]
         for a in range(2):
             for b in range(2):
-                P[a][b] = P[a][b] + 2.0 * e * (V[a][0] * FiT[0][b] + V[a][1] * FiT[1][b])
-    return P, k
+                A[a][b] = A[a][b] + 2.0 * e * (V[a][0] * FiT[0][b] + V[a][1] * FiT[1][b])
+    return A, B, k
+
+
+def nominal_stress(grad_u, grad_u_rate, W, eta, G):
+    """P0 = G(F0 − φ²F0⁻ᵀ) + Wφ F0⁻ᵀ + 2η(D0 − (φ̇/φ) I) F0⁻ᵀ, as nested tuples P[a][b].
+
+    ``eta`` is a callable of tr C (or None for no viscosity)."""
+    A, B, k = stress_parts(grad_u, grad_u_rate, eta, G)
+    return [[A[a][b] + W * B[a][b] for b in range(2)] for a in range(2)], k
+
+
+def mobility(n, coefficient, degenerate):
+    """M(n) = L (constant) or L n (1 − n) (degenerate)."""
+    return coefficient * (n * (1 - n) if degenerate else 1.0)
 
 
 #: the components of Z the bulk residual depends on (u enters through its gradient only)
@@ -212,12 +225,12 @@ def bulk_residual(Z, a0, hist, alpha, prm: PointParameters, body_force=None):
     else:
         dKr = kinetics.remodelling_jacobian_derivative(xi, zeta, prm.density_ratio, prm.xi0, prm.zeta0)
         grad_Kr = dKr * (Z[XI, 1:3] + Z[ZETA, 1:3])
-        mob_xi = prm.mobility_xi * (xi * (1 - xi) if prm.degenerate_mobility else 1.0)
+        mob_xi = mobility(xi, prm.mobility_xi, prm.degenerate_mobility)
         Res[XI, 0] = xi_rate - kinetics.reaction_xi(xi, zeta, alpha, prm.decay_xi,
                                                                    prm.inhibition_xi)
         Res[XI, 1:3] = mob_xi * (Kr * Z[MU_XI, 1:3] + mu_xi * grad_Kr)
         if prm.include_zeta:
-            mob_zeta = prm.mobility_zeta * (zeta * (1 - zeta) if prm.degenerate_mobility else 1.0)
+            mob_zeta = mobility(zeta, prm.mobility_zeta, prm.degenerate_mobility)
             Res[ZETA, 0] = zeta_rate - kinetics.reaction_zeta(xi, zeta, prm.decay_zeta,
                                                                              prm.activation_zeta)
             Res[ZETA, 1:3] = mob_zeta * (Kr * Z[MU_ZETA, 1:3] + mu_zeta * grad_Kr)

@@ -4,7 +4,8 @@ Discretisation
 --------------
 * Space: P1 (linear) triangles on the Gmsh mesh of :func:`fipy_rafts.mesh.build_mesh`
   (``MembraneMesh.vertices`` / ``.triangles``), six nodal unknowns
-  ``(u1, u2, ξ, μ_ξ, ζ, μ_ζ)`` (mixed P1–P1 Cahn–Hilliard with μ as unknown), total-Lagrangian
+  ``(u1, u2, ξ, μ_ξ, ζ, μ_ζ)`` (mixed P1–P1 Cahn–Hilliard with μ as unknown; the scene model
+  ``"mechanics"``, given species, solves u1, u2 alone), total-Lagrangian
   weak forms on the reference disk (:mod:`fipy_rafts.baseline.pointwise`), quadrature of
   order ``quadrature_order`` (default 4, six points) in the triangles and on the rim facets.
 * Rigid modes: three Lagrange multipliers λ enforce ``∫ u1 dA = ∫ u2 dA = 0`` and zero mean
@@ -15,8 +16,9 @@ Discretisation
   fully implicit: reactions, ligand source α(t_{n+1}), viscosity η(tr C_{n+1}) and the follower
   traction all at the new time level; ``Ż ≈ (a0 Z_{n+1} + a1 Z_n + a2 Z_{n−1})/Δt`` with the
   coefficients of :func:`fipy_rafts.bdf.bdf_step` (the staggered solver's formula).
-* Newton: exact Jacobian (complex-step linearisation of the pointwise residual,
-  :func:`~fipy_rafts.baseline.assembly.linearize`), backtracking line search on the
+* Newton: exact Jacobian (bulk: :func:`~fipy_rafts.baseline.jacobian.bulk_jacobian`, analytic
+  species and μ rows and a complex step of the stress in ∇u; rim: complex step of the follower
+  traction, :func:`~fipy_rafts.baseline.assembly.linearize`), backtracking line search on the
   Jacobi-scaled residual merit ``‖R_i /(|J_ii| s_f)‖₂/√n`` (``s_f`` field scales, below), and
   convergence when the scaled update ``max_f ‖δU_f‖∞ / s_f ≤ solver.newton_tolerance``.
   Field scales ``s_f = max(‖U_f‖∞, floor_f)`` with floors 10⁻³R (u), 10⁻³ (n), 10⁻³·max(G, 1/(2ε)) (μ).
@@ -64,8 +66,8 @@ Initial state: u = 0, ξ = ξ⁰ (+ the noise above), ζ = ζ⁰, μ_i = f′(n_
 derivative: the first Newton solve makes it consistent).
 
 Timing: ``timing`` accumulates wall seconds of ``assembly`` (residuals and Jacobians),
-``linear`` (factorisations and solves) and ``other`` (the rest of :meth:`step`: history,
-line-search bookkeeping, error estimates).
+``linear`` (factorisations and solves) and ``other`` (the rest of the steps and of
+:meth:`~MonolithicSolver.advance`: history, line-search bookkeeping, the controller's error estimates).
 """
 from __future__ import annotations
 
@@ -82,10 +84,11 @@ from ..ligand import make_ligand
 from ..species import initial_cell_xi
 from ..stepper import TIME_SCHEMES, StepController, StepFailure
 from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
-                       linearize, recovered_rim_gradient)
+                       linearize, patch_gradient_weights, recovered_rim_gradient, test_trial_products)
+from .jacobian import bulk_jacobian, integrated_stress
 from .linear import LinearSolver, LinearSolverOptions
-from .pointwise import (BULK_INPUTS, MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U2, XI, ZETA, PointParameters,
-                        bulk_residual, eta_of_trC, kinematics, rim_residual)
+from .pointwise import (MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U2, XI, ZETA, PointParameters, bulk_residual,
+                        eta_of_trC, kinematics, rim_residual)
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +120,7 @@ class StepInfo:
 
 
 class MonolithicSolver:
-    """All six P1 fields in one Newton solve per time step.
+    """All P1 fields in one Newton solve per time step (u1, u2 alone for given species).
 
     Parameters
     ----------
@@ -133,7 +136,8 @@ class MonolithicSolver:
     ordering : {"interleaved", "blocked"}
         Global dof numbering (node-major or field-major).
     chunk_size : int
-        Triangles linearised at once (memory ~ 2.5 kB × quadrature points × chunk).
+        Triangles linearised at once (memory ~ 2.5 kB × quadrature points × chunk).  The geometric
+        factors of the element matrices are kept for every triangle (4 kB each at six points).
     rim_gradient : {"recovered", "element"}
         ∇u used for det F0 in the follower traction on the rim: a quadratic least-squares patch
         fit (second order; :func:`~fipy_rafts.baseline.assembly.recovered_rim_gradient`) or the
@@ -144,6 +148,10 @@ class MonolithicSolver:
         ``rim_traction(X, N) -> (..., 2)`` at reference points (added to the physics).
     law : ViscosityLaw or None
         Overrides the scene's law (any object with ``value``/``derivative`` of tr C).
+    unknowns : {"auto", "all"}
+        ``auto``: the scene model ``"mechanics"`` (given species) solves only u1, u2 and the
+        multipliers (assembly, factorisation), the species columns of U held; ``all``: always the
+        six fields (the species rows then read ṅ = 0).
 
     Attributes
     ----------
@@ -160,7 +168,7 @@ class MonolithicSolver:
 
     def __init__(self, mesh, scene, *, linear_solver=None, time_scheme=None, quadrature_order=4,
                  ordering="interleaved", chunk_size=256, rim_gradient="recovered", body_force=None,
-                 rim_traction=None, law=None):
+                 rim_traction=None, law=None, unknowns="auto"):
         from skfem import MeshTri
 
         time_scheme = scene.time.scheme if time_scheme is None else time_scheme
@@ -188,21 +196,33 @@ class MonolithicSolver:
         self.rim = facet_data(self.skmesh, quadrature_order)
         if rim_gradient == "recovered":
             self.rim = recovered_rim_gradient(self.rim, self.skmesh.p.T, self.skmesh.t.T)
+        triangles = np.asarray(mesh.triangles)
+        centroids = np.asarray(mesh.vertices, float)[triangles].mean(axis=1)
+        self._centroid_gradient = patch_gradient_weights(mesh.vertices, triangles, np.arange(len(triangles)),
+                                                         centroids[:, None])
         self.n_nodes = self.skmesh.p.shape[1]
-        self.n_field_dofs = N_FIELDS * self.n_nodes
+        if unknowns not in ("auto", "all"):
+            raise ValueError(f"unknowns {unknowns!r}: expected 'auto' or 'all'")
+        #: the solved fields are the first ``n_unknowns`` of (u1, u2, ξ, μ_ξ, ζ, μ_ζ): only u1, u2 for the
+        #: scene model "mechanics" (given species), all six otherwise
+        self.mechanics_only = unknowns == "auto" and self.prm.frozen_species
+        self.n_unknowns = 2 if self.mechanics_only else N_FIELDS
+        self.n_field_dofs = self.n_unknowns * self.n_nodes
         self.size = self.n_field_dofs + 3
         self.ordering = ordering
-        self.dofs = dof_map(np.arange(self.n_nodes), self.n_nodes, N_FIELDS, ordering)  # (n_nodes, 6)
+        self.dofs = dof_map(np.arange(self.n_nodes), self.n_nodes, self.n_unknowns, ordering)  # (n_nodes, n_unknowns)
         self.radius = float(np.max(np.linalg.norm(mesh.vertices, axis=1)))
         self._build_constraints()
         self.constraint_target = np.zeros(3)
         # rows of a node block: each species' μ-equation on the species column (see linear.py)
         self.linear_structure = {
             "triangles": self.elem.nodes, "dofs": self.dofs, "n_extra": 3,
-            "row_pairing": (U1, U2, MU_XI, XI, MU_ZETA, ZETA),
+            "row_pairing": (U1, U2, MU_XI, XI, MU_ZETA, ZETA)[:self.n_unknowns],
             "couplings": [(self.rim.nodes, self.rim.trial[1])]}
         self.linear = LinearSolver(linear_solver, structure=self.linear_structure)
         self._build_pattern()
+        self._chunks = None
+        self._hat_gradients = np.ascontiguousarray(self.elem.T[:, 0, :, 1:3])   # P1: constant per triangle
         self._body = None if body_force is None else np.asarray(body_force(self.elem.X), float)
         self._rim_extra = None if rim_traction is None else np.asarray(rim_traction(self.rim.X, self.rim.N), float)
         self._build_ligand()
@@ -268,11 +288,12 @@ class MonolithicSolver:
 
     def _build_pattern(self):
         def block(data):
-            d = self.dofs[data.nodes]  # (n, 3, 6) test side
-            dt = self.dofs[data.trial[1]]  # (n, P, 6) trial side
+            d = self.dofs[data.nodes]  # (n, 3, nf) test side
+            dt = self.dofs[data.trial[1]]  # (n, P, nf) trial side
             n, na, nb = d.shape[0], d.shape[1], dt.shape[1]
-            rows = np.broadcast_to(d[:, :, :, None, None], (n, na, N_FIELDS, nb, N_FIELDS))
-            cols = np.broadcast_to(dt[:, None, None, :, :], (n, na, N_FIELDS, nb, N_FIELDS))
+            nf = self.n_unknowns
+            rows = np.broadcast_to(d[:, :, :, None, None], (n, na, nf, nb, nf))
+            cols = np.broadcast_to(dt[:, None, None, :, :], (n, na, nf, nb, nf))
             return rows, cols
         c = self._B_coo
         groups = [block(self.elem), block(self.rim),
@@ -360,28 +381,65 @@ class MonolithicSolver:
         finally:
             self.assembly_seconds += _time.perf_counter() - t0
 
+    def _bulk_chunks(self):
+        """Chunks of ``chunk_size`` triangles: (slice, test functions T, weighted T·dx, nodes, dofs),
+        and the cached test–trial products of the element matrices (built at the first Jacobian)."""
+        if self._chunks is None:
+            e = self.elem
+            self._chunks = [(sl, e.T[sl], e.T[sl] * e.dx[sl][:, :, None, None], e.nodes[sl], self.dofs[e.nodes[sl]].ravel())
+                            for sl in (slice(a, min(a + self.chunk_size, e.n)) for a in range(0, e.n, self.chunk_size))]
+            self._products = [None] * len(self._chunks)
+        return self._chunks
+
+    def _mechanics_bulk(self, U, a0, hist, R, want_jacobian):
+        """The bulk momentum rows of the mechanics-only system, element-integrated
+        (:func:`~fipy_rafts.baseline.jacobian.integrated_stress`): adds the residual to R and returns
+        the element matrices K[e, a, i, b, j] = Σ_ml ∂_m φ_a ∂S[i, m]/∂(∇u)[j, l] ∂_l φ_b (or None)."""
+        e = self.elem
+        G = self._hat_gradients                                         # (n, 3, 2)
+        Un = U[e.nodes]                                                 # (n, 3, 6)
+        grad_u = np.matmul(Un[..., :2].transpose(0, 2, 1), G)           # (n, 2, 2): ∂u_i/∂X_k
+        species = np.matmul(e.T[..., 0], Un[..., [XI, ZETA]])          # (n, q, 2)
+        S, dS = integrated_stress(grad_u, hist[:, 0, 0:2, 1:3], a0, species[..., 0], species[..., 1], e.dx,
+                                  self.prm)
+        Rloc = np.matmul(G, S.transpose(0, 2, 1))                       # (n, 3, 2): Σ_b ∂_b φ_a S[i, b]
+        if self._body is not None:
+            Rloc -= np.einsum("eqa,eq,eqi->eai", e.T[..., 0], e.dx, self._body)
+        R += np.bincount(self.dofs[e.nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
+        if not want_jacobian:
+            return None
+        # Σ_m ∂_m φ_a dS[i, m, j, l], then Σ_l (...) ∂_l φ_b
+        left = G[:, :, None, 0, None, None] * dS[:, None, :, 0] + G[:, :, None, 1, None, None] * dS[:, None, :, 1]
+        return (left[:, :, :, None, :, 0] * G[:, None, None, :, 0, None]
+                + left[:, :, :, None, :, 1] * G[:, None, None, :, 1, None])
+
     def _assemble(self, U, lam, a0, hist, alpha, want_jacobian):
         R = np.zeros(self.size)
         data = self.pattern.new_data() if want_jacobian else None
         e = self.elem
         prm = self.prm
-        for start in range(0, e.n, self.chunk_size):
-            sl = slice(start, min(start + self.chunk_size, e.n))
-            T, w, nodes = e.T[sl], e.dx[sl], e.nodes[sl]
-            Z = np.einsum("eqam,eai->eqim", T, U[nodes], optimize=True)
+        nf = self.n_unknowns
+        blocks = []
+        chunks = [] if self.mechanics_only else self._bulk_chunks()
+        if self.mechanics_only:
+            blocks.append(self._mechanics_bulk(U, a0, hist, R, want_jacobian))
+        for k, (sl, T, Tw, nodes, dofs) in enumerate(chunks):
+            Z = np.einsum("eqam,eai->imeq", T, U[nodes])       # field-first (6, 3, n, q)
             h = np.ascontiguousarray(np.moveaxis(hist[sl], (2, 3), (0, 1)))
-            al = alpha[sl]
             body = None if self._body is None else np.moveaxis(self._body[sl], -1, 0)
-            if want_jacobian:  # perturbation axis before (n, q)
-                h, al = h[:, :, None], al[None]
-                body = None if body is None else body[:, None]
-            Res, M = linearize(lambda Zc: bulk_residual(Zc, a0, h, al, prm, body), Z, want_jacobian,
-                               BULK_INPUTS)
-            Rloc = element_residuals(T, w, Res)
-            R += np.bincount(self.dofs[nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
             if want_jacobian:
-                K = element_matrices(T, w, M)
-                self.pattern.add(data, 0, K, offset=start * K[0].size)
+                Res, D = bulk_jacobian(Z, a0, h, alpha[sl], prm, body, mechanics_only=self.mechanics_only,
+                                       uniform_gradient=True)
+                if self._products[k] is None:
+                    self._products[k] = test_trial_products(T, e.dx[sl])
+                M = np.transpose(D, (4, 5, 1, 3, 0, 2))        # (n, q, m, l, i, j): D's own layout
+                blocks.append(element_matrices(T, e.dx[sl], M, products=self._products[k]))
+            else:
+                Res = bulk_residual(Z, a0, h, alpha[sl], prm, body)[:nf]
+            Rloc = np.einsum("eqam,imeq->eai", Tw, Res)
+            R += np.bincount(dofs, weights=Rloc.ravel(), minlength=self.size)
+        if want_jacobian:
+            self.pattern.add(data, 0, np.concatenate(blocks))
         f = self.rim
         Zf = f.interpolate(U)
         X, N = np.moveaxis(f.X, -1, 0), np.moveaxis(f.N, -1, 0)
@@ -391,14 +449,14 @@ class MonolithicSolver:
             extra = None if extra is None else extra[:, None]
         Res, M = linearize(lambda Zc: rim_residual(Zc, X, N, prm.outer_pressure, extra), Zf, want_jacobian,
                            RIM_INPUTS)
-        Rloc = element_residuals(f.T, f.dx, Res)      # tested with the P1 hats of the triangle
+        Rloc = element_residuals(f.T, f.dx, Res[..., :nf, :])      # tested with the P1 hats of the triangle
         R += np.bincount(self.dofs[f.nodes].ravel(), weights=Rloc.ravel(), minlength=self.size)
         Uflat = self._flatten(U)
         R[:self.n_field_dofs] += self.B.T @ lam
         R[self.n_field_dofs:] = self.B @ Uflat - self.constraint_target
         if not want_jacobian:
             return R, None
-        K = element_matrices(f.T, f.dx, M, f.trial[0])
+        K = element_matrices(f.T, f.dx, np.ascontiguousarray(M[..., :nf, :nf]), f.trial[0])
         self.pattern.add(data, 1, K)
         self.pattern.add(data, 2, self._B_coo.data)
         self.pattern.add(data, 3, self._B_coo.data)
@@ -409,12 +467,16 @@ class MonolithicSolver:
         return self.B @ self._flatten(U)
 
     def _flatten(self, U):
+        """The unknowns' dof vector of nodal fields U (n_nodes, 6)."""
         x = np.empty(self.n_field_dofs)
-        x[self.dofs.ravel()] = U.ravel()
+        x[self.dofs.ravel()] = U[:, :self.n_unknowns].ravel()
         return x
 
-    def _unflatten(self, x):
-        return x[self.dofs]
+    def _unflatten(self, x, base=None):
+        """Nodal fields (n_nodes, 6): the unknowns from x, the given fields from ``base`` (default U)."""
+        U = np.array(self.U if base is None else base, dtype=float)
+        U[:, :self.n_unknowns] = x[self.dofs]
+        return U
 
     # ------------------------------------------------------------------ Newton
     def _field_scales(self, U):
@@ -438,7 +500,7 @@ class MonolithicSolver:
         sflat = self._flatten(np.broadcast_to(scales, U0.shape))
 
         def unpack(x):
-            return self._unflatten(x[:nfd]), x[nfd:]
+            return self._unflatten(x[:nfd], U0), x[nfd:]
 
         def rms(d):
             return float(np.sqrt(np.mean((d[:nfd] / sflat) ** 2)))
@@ -662,8 +724,8 @@ class MonolithicSolver:
         return np.einsum("eak,eai->ike", T0[..., 1:3], U[self.elem.nodes][..., cols])
 
     def _cell_phi(self, U):
-        """φ = 1/det F0 at the triangles of nodal fields U."""
-        return kinematics(self._triangle_gradients([U1, U2], U))["phi"]
+        """The cell φ of nodal fields U (``cell_fields()["phi"]``: from the recovered gradient)."""
+        return kinematics(self.recovered_gradient(U))["phi"]
 
     # ------------------------------------------------------------------ outputs
     def nodal_fields(self) -> dict:
@@ -671,23 +733,33 @@ class MonolithicSolver:
         return {name: self.U[:, i].copy() for i, name in enumerate(FIELD_NAMES)}
 
     def cell_fields(self) -> dict:
-        """Fields at the triangles (the FiPy cells, same order): P1 values averaged to centroids,
-        and the per-triangle kinematics (F0 is constant on a P1 triangle).
+        """Fields at the triangles (the FiPy cells, same order).
 
-        Keys: xi, zeta, mu_xi, mu_zeta, u1, u2 (centroid averages), J0, phi = 1/J0,
-        trC = |F0|² + φ², eta = η(tr C), Kr = K_r(centroid ξ, ζ), area."""
+        Keys: xi, zeta, mu_xi, mu_zeta, u1, u2 (P1 values at the centroids); J0, phi = 1/J0,
+        trC = |F0|² + φ², eta = η(tr C) from the recovered deformation gradient at the centroid
+        (:meth:`recovered_gradient`, second order); J0_element, phi_element from the triangle's
+        constant P1 gradient (first order); Kr = K_r(centroid ξ, ζ); area."""
         tri = np.asarray(self.mesh.triangles)
         cent = self.U[tri].mean(axis=1)
-        grad_u = self._triangle_gradients([U1, U2])
-        k = kinematics(grad_u)
+        k = kinematics(self.recovered_gradient())
+        k_element = kinematics(self._triangle_gradients([U1, U2]))
         p = self.prm
         out = {"xi": cent[:, XI], "zeta": cent[:, ZETA], "mu_xi": cent[:, MU_XI], "mu_zeta": cent[:, MU_ZETA],
                "u1": cent[:, U1], "u2": cent[:, U2], "J0": k["J"], "phi": k["phi"], "trC": k["trC"],
-               "J0_element": k["J"], "phi_element": k["phi"],
+               "J0_element": k_element["J"], "phi_element": k_element["phi"],
                "eta": eta_of_trC(p.law, k["trC"]),
                "Kr": kinetics.remodelling_jacobian(cent[:, XI], cent[:, ZETA], p.density_ratio, p.xi0, p.zeta0),
                "area": np.asarray(self.mesh.cell_areas).copy()}
         return out
+
+    def recovered_gradient(self, U=None):
+        """∇u at the triangles' centroids from the quadratic patch fit of the nodal u
+        (:func:`~fipy_rafts.baseline.assembly.patch_gradient_weights`): ∇u + O(h²) for smooth u,
+        exact for linear u.  Shape (2, 2, n_triangles), ``[a, b] = ∂u_a/∂X_b``; U defaults to the
+        committed state."""
+        U = self.U if U is None else U
+        weights, nodes = self._centroid_gradient
+        return np.einsum("epb,epa->abe", weights[:, 0], U[nodes][..., [U1, U2]])
 
     def integrals(self) -> dict:
         """Exact P1 integrals of ξ and ζ and the area (species amounts)."""

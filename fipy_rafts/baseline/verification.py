@@ -95,33 +95,42 @@ def well_mixed_table(mesh):
 
 
 def mms_errors(meshes, rim_gradient="recovered", outer_pressure=0.5, **kw):
-    """One manufactured-mechanics step per mesh: (h, L2, H1, nodal max errors of u, step infos)."""
+    """One manufactured-mechanics step per mesh.
+
+    Returns a dict of lists, one entry per mesh: ``h`` (√(area/triangles)), ``l2``, ``h1`` and
+    ``nodal`` (max) errors of u, ``phi`` and ``phi_element`` (max over the triangles of the error of
+    the cell φ, recovered and per-triangle P1, against φ(u*) at the centroids) and the step ``infos``."""
     sc = scene_from_dict({"parameters": {"outer_pressure": outer_pressure}})
     mms = ManufacturedMechanics(**kw)
-    hs, l2, h1, nodal, infos = [], [], [], [], []
+    out = {k: [] for k in ("h", "l2", "h1", "nodal", "phi", "phi_element", "infos")}
     for m in meshes:
         s = mms.solver(m, sc, rim_gradient=rim_gradient)
         info = s.step(1.0)
         assert info.converged
         e = mms.errors(s)
-        hs.append(np.sqrt(m.area / m.n_cells))
-        l2.append(e["l2"])
-        h1.append(e["h1"])
-        nodal.append(np.max(np.abs(s.U[:, 0:2] - mms.u(s.skmesh.p).T)))
-        infos.append(info)
-    return hs, l2, h1, nodal, infos
+        cells = s.cell_fields()
+        phi = mms.phi(np.asarray(m.vertices)[np.asarray(m.triangles)].mean(axis=1).T)
+        out["h"].append(np.sqrt(m.area / m.n_cells))
+        out["l2"].append(e["l2"])
+        out["h1"].append(e["h1"])
+        out["nodal"].append(np.max(np.abs(s.U[:, 0:2] - mms.u(s.skmesh.p).T)))
+        out["phi"].append(np.max(np.abs(cells["phi"] - phi)))
+        out["phi_element"].append(np.max(np.abs(cells["phi_element"] - phi)))
+        out["infos"].append(info)
+    return out
 
 
 def mms_table(cell_sizes):
     print("\n## Manufactured mechanics (finite strain, wavy xi, follower p_o = 0.5 MPa unless noted)")
     meshes = [build_mesh(MeshSpec(cell_size=cs)) for cs in cell_sizes]
     for po, rim in ((0.0, "recovered"), (0.5, "recovered"), (0.5, "element")):
-        hs, l2, h1, nod, infos = mms_errors(meshes, rim_gradient=rim, outer_pressure=po)
-        for m, h, a, b, c, info in zip(meshes, hs, l2, h1, nod, infos):
-            print(f"p_o={po} rim={rim:9s} triangles={m.n_cells:6d} h={h:.3f} L2={a:.3e} "
-                  f"H1={b:.3e} nodal={c:.2e} newton residuals={['%.1e' % r for r in info.residuals]}")
-        print(f"   orders: L2 {['%.2f' % x for x in _orders(hs, l2)]}  H1 {['%.2f' % x for x in _orders(hs, h1)]}"
-              f"  nodal {['%.2f' % x for x in _orders(hs, nod)]}")
+        r = mms_errors(meshes, rim_gradient=rim, outer_pressure=po)
+        for k, m in enumerate(meshes):
+            print(f"p_o={po} rim={rim:9s} triangles={m.n_cells:6d} h={r['h'][k]:.3f} L2={r['l2'][k]:.3e} "
+                  f"H1={r['h1'][k]:.3e} nodal={r['nodal'][k]:.2e} max|phi err| recovered={r['phi'][k]:.2e} "
+                  f"P1={r['phi_element'][k]:.2e} newton residuals={['%.1e' % x for x in r['infos'][k].residuals]}")
+        print("   orders: " + "  ".join(f"{key} {['%.2f' % x for x in _orders(r['h'], r[key])]}"
+                                      for key in ("l2", "h1", "nodal", "phi", "phi_element")))
 
 
 def newton_table(mesh):
