@@ -17,13 +17,32 @@ Per snapshot (:func:`snapshot_observables`)
     amounts          ∫ ξ dA, ∫ ζ dA
     free energy      optional (:func:`free_energy`)
 
+Pattern of one snapshot (:func:`raft_components`, :class:`StructureFactor`)
+    raft count, mean area    connected components (shared faces) of the cells
+                             with f(φ) > 1, i.e. φ > φ̄
+    pattern wavelength       2π/k* at the peak k* of the radially averaged
+                             structure factor of ξ − mean ξ
+
 Over the time series (:class:`TimeSeriesSummary`)
     GPCR activation time     time of the peak of mean ξ (and of max ξ), with a
                              parabola through the three samples around the
                              largest sample                                 [C]
     raft lifespan            total time with φ_Lo above a threshold, with
                              linear interpolation at the crossings          [C]
-    peaks                    of η̄_raft/η0, φ_Lo and max φ
+    raft duration            the full width at half maximum of φ_Lo(t), and
+                             the equivalent duration ∫ φ_Lo dt / max φ_Lo: no
+                             threshold near the peak, so they vary smoothly
+                             with the resolution
+    peaks                    of η̄_raft/η0 (also restricted to the samples with
+                             φ_Lo ≥ a minimum raft fraction, where the ratio of
+                             two raft integrals is not 0/0), φ_Lo and max φ
+    thickening               max of max φ/φ_rest − 1 over the samples after the
+                             initial creep (t > t_creep), φ_rest the stretch of
+                             the rest state under the outer pressure (a
+                             membrane that thins has max φ = 1 at t = 0, so max
+                             φ over all t does not see the rafts)
+
+Ensembles: :func:`mean_confidence_interval` (mean ± Student-t half width).
 """
 from __future__ import annotations
 
@@ -34,7 +53,10 @@ from typing import Mapping, Sequence
 import numpy as np
 
 __all__ = ["raft_selector", "snapshot_observables", "free_energy", "SNAPSHOT_COLUMNS",
-           "TIME_SERIES_COLUMNS", "peak_time", "time_above", "intervals_above", "TimeSeriesSummary"]
+           "TIME_SERIES_COLUMNS", "peak_time", "time_above", "intervals_above", "TimeSeriesSummary",
+           "full_width_half_maximum", "equivalent_duration", "cell_adjacency", "raft_components",
+           "StructureFactor", "pattern_observables", "PATTERN_COLUMNS", "MIN_RAFT_FRACTION",
+           "mean_confidence_interval"]
 
 #: keys of :func:`snapshot_observables`, in CSV order
 SNAPSHOT_COLUMNS = (
@@ -47,6 +69,12 @@ SNAPSHOT_COLUMNS = (
 
 #: a complete time-series row: time, step, then the snapshot observables
 TIME_SERIES_COLUMNS = ("t", "dt") + SNAPSHOT_COLUMNS
+
+#: keys of the pattern observables of one snapshot (:func:`raft_components`, :class:`StructureFactor`)
+PATTERN_COLUMNS = ("raft_count", "raft_mean_area", "pattern_wavelength")
+
+#: default smallest raft fraction φ_Lo at which η̄_raft/η0 is reported in the summary
+MIN_RAFT_FRACTION = 0.01
 
 
 def raft_selector(phi, threshold: float = 1.1, sharpness: float = 50.0) -> np.ndarray:
@@ -224,6 +252,149 @@ def free_energy(cell_areas, xi, zeta, phi, trC, *, shear_modulus: float, epsilon
     return parts
 
 
+# ----------------------------------------------------------------- pattern of a snapshot
+def cell_adjacency(cell_faces):
+    """The cells' face adjacency: a symmetric sparse boolean matrix, ``A[c, d]`` when cells c ≠ d
+    share a face (``cell_faces`` (n_cells, k) face indices, e.g. ``MembraneMesh.cell_faces``)."""
+    import scipy.sparse as sp
+
+    cell_faces = np.asarray(cell_faces)
+    n, k = cell_faces.shape
+    cells = np.repeat(np.arange(n), k)
+    faces = cell_faces.ravel()
+    incidence = sp.csr_matrix((np.ones(n * k), (cells, faces)), shape=(n, int(faces.max()) + 1))
+    A = (incidence @ incidence.T).tocsr()
+    A.setdiag(0)
+    A.eliminate_zeros()
+    return A.astype(bool)
+
+
+def raft_components(cell_areas, phi, adjacency, threshold: float = 1.1, min_area: float = 0.0) -> dict:
+    """Rafts of one snapshot: the connected components of the raft cells.
+
+    A cell belongs to a raft where f(φ) > 1 (:func:`raft_selector`), i.e. φ > φ̄ = ``threshold``;
+    two raft cells are in one raft when they share a face (``adjacency`` from :func:`cell_adjacency`).
+    Components of area below ``min_area`` are not counted.
+
+    Returns
+    -------
+    dict
+        ``raft_count``, ``raft_mean_area`` (µm², NaN without rafts) and ``raft_areas`` (the
+        components' areas, largest first).
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    areas = np.asarray(cell_areas, dtype=float)
+    inside = np.flatnonzero(np.asarray(phi, dtype=float) > threshold)
+    if inside.size == 0:
+        return {"raft_count": 0, "raft_mean_area": math.nan, "raft_areas": np.zeros(0)}
+    sub = adjacency[inside][:, inside]
+    _, labels = connected_components(sub, directed=False)
+    component_areas = np.bincount(labels, weights=areas[inside])
+    component_areas = np.sort(component_areas[component_areas >= min_area])[::-1]
+    count = int(component_areas.size)
+    return {"raft_count": count, "raft_mean_area": float(component_areas.mean()) if count else math.nan,
+            "raft_areas": component_areas}
+
+
+class StructureFactor:
+    """The radially averaged structure factor of a cell field on a disk, and its dominant wavelength.
+
+    The cell values, minus their area-weighted mean, are moved to the mesh nodes (the area-weighted
+    mean of each node's cells) and interpolated linearly in the triangles to a uniform grid of
+    spacing ``spacing`` on the square [−R, R]² (0 outside the mesh).  The grid is zero-padded to
+    ``padding`` × its size (finer k sampling), and
+
+        S(k) = ⟨|ĝ(k)|²⟩ over the wave vectors with |k| in the bin of k,  bins of width 2π/(padding·2R);
+
+    the dominant wavenumber k* is the peak of S over k > 0, refined by a parabola through the bins
+    around the largest (:func:`peak_time`), and the wavelength is 2π/k*.  The interpolation is built
+    once for a mesh (a sparse matrix), so each evaluation is one product and one FFT.
+
+    Parameters
+    ----------
+    vertices : (n_nodes, 2), triangles : (n_cells, 3)
+        The mesh (``MembraneMesh.vertices``, ``.triangles``; cells in the order of the values).
+    radius : float, half the side of the grid's square (the disk radius R; centre at the origin)
+    areas : (n_cells,) cell areas
+    spacing : float or None, the grid spacing (default: half the mean cell size √(|Ω|/n))
+    padding : int
+    """
+
+    def __init__(self, vertices, triangles, radius: float, areas, spacing: float | None = None, padding: int = 2):
+        import scipy.sparse as sp
+
+        vertices = np.asarray(vertices, dtype=float)
+        triangles = np.asarray(triangles)
+        self.areas = np.asarray(areas, dtype=float)
+        n_cells, n_nodes = len(triangles), len(vertices)
+        if spacing is None:
+            spacing = 0.5 * math.sqrt(self.areas.sum() / n_cells)
+        m = int(math.ceil(2 * radius / spacing))
+        self.spacing = h = 2 * radius / m
+        # cells -> nodes: area-weighted mean over each node's cells
+        weights = sp.csr_matrix((np.repeat(self.areas, 3), (triangles.ravel(), np.repeat(np.arange(n_cells), 3))),
+                                shape=(n_nodes, n_cells))
+        to_nodes = sp.diags(1.0 / np.asarray(weights.sum(axis=1)).ravel()) @ weights
+        # grid points (centres x_i = −R + (i + ½)h) in each triangle's bounding box, kept if inside
+        P = vertices[triangles]                                           # (n, 3, 2)
+        lo = np.clip(np.ceil((P.min(axis=1) + radius) / h - 0.5), 0, m - 1).astype(int)
+        hi = np.clip(np.floor((P.max(axis=1) + radius) / h - 0.5), -1, m - 1).astype(int)
+        nx, ny = np.maximum(hi - lo + 1, 0).T
+        count = nx * ny
+        tri = np.repeat(np.arange(n_cells), count)
+        local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        ix = lo[tri, 0] + local % nx[tri]
+        iy = lo[tri, 1] + local // nx[tri]
+        x = np.stack([-radius + (ix + 0.5) * h, -radius + (iy + 0.5) * h], axis=1)
+        a, b, c = P[tri, 0], P[tri, 1], P[tri, 2]
+        det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+        l1 = ((x[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (x[:, 1] - a[:, 1])) / det
+        l2 = ((b[:, 0] - a[:, 0]) * (x[:, 1] - a[:, 1]) - (x[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / det
+        bary = np.stack([1 - l1 - l2, l1, l2], axis=1)
+        inside = np.all(bary >= -1e-12, axis=1)
+        point = (ix * m + iy)[inside]
+        point, first = np.unique(point, return_index=True)               # a point on an edge: one triangle
+        tri, bary = tri[inside][first], bary[inside][first]
+        grid_nodes = sp.csr_matrix((bary.ravel(), (np.repeat(point, 3), triangles[tri].ravel())),
+                                   shape=(m * m, n_nodes))
+        self.shape = (m, m)
+        self.interpolation = (grid_nodes @ to_nodes).tocsr()
+        self.size = padding * m
+        k1 = 2 * np.pi * np.fft.fftfreq(self.size, d=h)
+        self.dk = 2 * np.pi / (self.size * h)
+        self.bins = np.rint(np.hypot(*np.meshgrid(k1, k1, indexing="ij")) / self.dk).astype(int)
+
+    def spectrum(self, values):
+        """(k, S(k)): bin centres k = j·dk (j ≥ 1) and the radially averaged |ĝ|²."""
+        v = np.asarray(values, dtype=float)
+        g = (self.interpolation @ (v - np.dot(v, self.areas) / self.areas.sum())).reshape(self.shape)
+        power = np.abs(np.fft.fft2(g, s=(self.size, self.size))) ** 2
+        n_bins = self.size // 2
+        keep = (self.bins >= 1) & (self.bins < n_bins)
+        total = np.bincount(self.bins[keep], weights=power[keep], minlength=n_bins)
+        count = np.bincount(self.bins[keep], minlength=n_bins)
+        j = np.arange(1, n_bins)
+        return j * self.dk, total[1:] / np.maximum(count[1:], 1)
+
+    def wavelength(self, values) -> float:
+        """2π/k* of the peak of S(k) (class docstring); NaN for a constant field."""
+        k, S = self.spectrum(values)
+        if not np.any(S > 0):
+            return math.nan
+        k_star, _ = peak_time(k, S)
+        return float(2 * np.pi / k_star)
+
+
+def pattern_observables(cell_areas, xi, phi, adjacency, structure_factor: StructureFactor,
+                        raft_threshold: float = 1.1, min_area: float = 0.0) -> dict:
+    """The :data:`PATTERN_COLUMNS` of one snapshot: raft count and mean area (:func:`raft_components`)
+    and the dominant wavelength of ξ (:meth:`StructureFactor.wavelength`)."""
+    rafts = raft_components(cell_areas, phi, adjacency, raft_threshold, min_area)
+    return {"raft_count": rafts["raft_count"], "raft_mean_area": rafts["raft_mean_area"],
+            "pattern_wavelength": structure_factor.wavelength(xi)}
+
+
 # ----------------------------------------------------------------- time series
 def peak_time(t, y) -> tuple[float, float]:
     """Time and value of the maximum of a sampled signal, refined by a parabola.
@@ -305,6 +476,64 @@ def time_above(t, y, threshold: float) -> float:
     return float(sum(b - a for a, b in intervals_above(t, y, threshold)))
 
 
+def full_width_half_maximum(t, y) -> tuple[float, float, float]:
+    """The full width at half maximum of the largest peak of a sampled signal (baseline 0).
+
+    y_max is the peak value refined by :func:`peak_time`; the width is that of the interval of
+    :func:`intervals_above` at the level y_max/2 that contains the peak (crossings by linear
+    interpolation).  NaN when the signal is not positive or does not fall below y_max/2 on both
+    sides of the peak within the samples (the width is then not determined).
+
+    Returns
+    -------
+    (width, start, end) : floats
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(y)
+    t, y = t[ok], y[ok]
+    t_peak, y_peak = peak_time(t, y)
+    if not y_peak > 0:
+        return math.nan, math.nan, math.nan
+    for a, b in intervals_above(t, y, 0.5 * y_peak):
+        if a <= t_peak <= b:
+            if y[0] > 0.5 * y_peak or y[-1] > 0.5 * y_peak:
+                break
+            return b - a, a, b
+    return math.nan, math.nan, math.nan
+
+
+def equivalent_duration(t, y) -> float:
+    """∫ y dt / max y (trapezoidal rule; max refined by :func:`peak_time`): the duration of a
+    rectangular pulse of the same height and integral.  NaN when y is not positive."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(y)
+    t, y = t[ok], y[ok]
+    _, y_peak = peak_time(t, y)
+    if not y_peak > 0:
+        return math.nan
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / y_peak)
+
+
+def mean_confidence_interval(samples, level: float = 0.95) -> tuple[float, float]:
+    """(mean, half width) of the Student-t confidence interval of the mean of ``samples``.
+
+    half width = t_{(1+level)/2, n−1} s/√n with s the sample standard deviation (n − 1 in the
+    denominator); NaN samples are dropped; a half width of NaN for fewer than two samples.
+    """
+    from scipy.stats import t as student_t
+
+    x = np.asarray(samples, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return math.nan, math.nan
+    if x.size == 1:
+        return float(x[0]), math.nan
+    half = float(student_t.ppf(0.5 * (1 + level), x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return float(x.mean()), half
+
+
 @dataclasses.dataclass(frozen=True)
 class TimeSeriesSummary:
     """Summary numbers of a run's time series (MODEL.md §7, §8).
@@ -327,6 +556,18 @@ class TimeSeriesSummary:
         Largest max φ over the run.
     t_end : float
         Last time in the series.
+    raft_fwhm, raft_fwhm_start, raft_fwhm_end : float
+        Full width at half maximum of φ_Lo(t) and its interval (:func:`full_width_half_maximum`).
+    raft_equivalent_duration : float
+        ∫ φ_Lo dt / max φ_Lo (:func:`equivalent_duration`).
+    min_raft_fraction : float
+    raft_viscosity_ratio_resolved, raft_viscosity_ratio_resolved_time : float
+        Peak of η̄_raft/η0 over the samples with φ_Lo ≥ ``min_raft_fraction`` (NaN if none).
+    rest_phi, creep_time : float
+        φ_rest, the stretch of the rest state (species at their initial values) under the outer
+        pressure, and t_creep (given).
+    max_thickening, max_thickening_time : float
+        Largest max φ/φ_rest − 1 over the samples with t > t_creep and its time (NaN without φ_rest).
     """
     activation_time: float
     activation_value: float
@@ -342,14 +583,29 @@ class TimeSeriesSummary:
     max_phi: float
     max_phi_time: float
     t_end: float
+    raft_fwhm: float = math.nan
+    raft_fwhm_start: float = math.nan
+    raft_fwhm_end: float = math.nan
+    raft_equivalent_duration: float = math.nan
+    min_raft_fraction: float = MIN_RAFT_FRACTION
+    raft_viscosity_ratio_resolved: float = math.nan
+    raft_viscosity_ratio_resolved_time: float = math.nan
+    rest_phi: float = math.nan
+    creep_time: float = 0.0
+    max_thickening: float = math.nan
+    max_thickening_time: float = math.nan
 
     @classmethod
-    def from_series(cls, series: Mapping[str, Sequence[float]],
-                    lifespan_threshold: float = 0.05) -> "TimeSeriesSummary":
+    def from_series(cls, series: Mapping[str, Sequence[float]], lifespan_threshold: float = 0.05,
+                    min_raft_fraction: float = MIN_RAFT_FRACTION, rest_phi: float = math.nan,
+                    creep_time: float = 0.0) -> "TimeSeriesSummary":
         """Build from columns (e.g. :func:`fipy_rafts.output.read_timeseries`).
 
         Needs ``t``, ``xi_mean``, ``xi_max``, ``phi_Lo``, ``raft_viscosity_ratio``
-        and ``phi_max``; a missing column gives NaN entries.
+        and ``phi_max``; a missing column gives NaN entries.  ``min_raft_fraction``: the smallest
+        φ_Lo at which η̄_raft/η0 counts for ``raft_viscosity_ratio_resolved``; ``rest_phi``: φ_rest
+        of ``max_thickening`` (e.g. 1/J0 of :func:`fipy_rafts.wellmixed.homogeneous_stretch` at
+        W = 0, K_r = 1), over the samples with t > ``creep_time`` (default: all but t = 0).
         """
         t = np.asarray(series["t"], dtype=float)
 
@@ -371,12 +627,22 @@ class TimeSeriesSummary:
         visc_t, visc_v = plain_max(col("raft_viscosity_ratio"))
         lo_t, lo_v = plain_max(phi_lo)
         ph_t, ph_v = plain_max(col("phi_max"))
+        width, start, end = full_width_half_maximum(t, phi_lo)
+        resolved = np.where(phi_lo >= min_raft_fraction, col("raft_viscosity_ratio"), np.nan)
+        res_t, res_v = plain_max(resolved)
+        thick_t, thick_v = plain_max(np.where(t > creep_time, col("phi_max") / rest_phi - 1.0, np.nan))
         return cls(activation_time=act_t, activation_value=act_v, activation_time_max_xi=actm_t,
                    max_xi_peak=actm_v, raft_lifespan=float(sum(b - a for a, b in intervals)),
                    raft_intervals=intervals, lifespan_threshold=float(lifespan_threshold),
                    peak_raft_viscosity_ratio=visc_v, peak_raft_viscosity_time=visc_t,
                    peak_phi_Lo=lo_v, peak_phi_Lo_time=lo_t, max_phi=ph_v, max_phi_time=ph_t,
-                   t_end=float(t[-1]) if t.size else math.nan)
+                   t_end=float(t[-1]) if t.size else math.nan,
+                   raft_fwhm=width, raft_fwhm_start=start, raft_fwhm_end=end,
+                   raft_equivalent_duration=equivalent_duration(t[finite], phi_lo[finite]),
+                   min_raft_fraction=float(min_raft_fraction), raft_viscosity_ratio_resolved=res_v,
+                   raft_viscosity_ratio_resolved_time=res_t, rest_phi=float(rest_phi),
+                   creep_time=float(creep_time), max_thickening=thick_v,
+                   max_thickening_time=thick_t)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

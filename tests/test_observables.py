@@ -6,9 +6,11 @@ import pytest
 
 from fipy_rafts.kinetics import double_well_derivative, double_well_energy
 from fipy_rafts.mesh import MeshSpec, build_mesh
-from fipy_rafts.observables import (SNAPSHOT_COLUMNS, TIME_SERIES_COLUMNS, TimeSeriesSummary, free_energy,
-                                    intervals_above, peak_time, raft_selector, snapshot_observables,
-                                    time_above)
+from fipy_rafts.observables import (PATTERN_COLUMNS, SNAPSHOT_COLUMNS, TIME_SERIES_COLUMNS, StructureFactor,
+                                    TimeSeriesSummary, cell_adjacency, equivalent_duration, free_energy,
+                                    full_width_half_maximum, intervals_above, mean_confidence_interval,
+                                    pattern_observables, peak_time, raft_components, raft_selector,
+                                    snapshot_observables, time_above)
 
 PHI_BAR, CHI = 1.1, 50.0
 ETA0, TAU = 1e-4, 17.35
@@ -189,3 +191,99 @@ def test_time_series_summary():
     assert s.t_end == t[-1]
     d = s.to_dict()
     assert d["raft_intervals"] and d["lifespan_threshold"] == 0.1
+
+
+# ------------------------------------------------------------------ observables that converge
+def _gaussian_pulse(seed=0, n=300, t0=40.0, sigma=5.0, height=0.1):
+    t = np.concatenate([[0.0], np.sort(np.random.default_rng(seed).uniform(0.0, 100.0, n))])
+    return t, height * np.exp(-0.5 * ((t - t0) / sigma) ** 2)
+
+
+def test_fwhm_and_equivalent_duration_of_a_gaussian_pulse():
+    """φ_Lo(t) = A exp(−(t − t0)²/(2σ²)), irregular samples: FWHM = 2√(2 ln 2) σ and
+    ∫φ dt / max φ = σ√(2π), whatever the height A (no threshold near the peak)."""
+    sigma = 5.0
+    for height in (0.06, 0.13):
+        t, y = _gaussian_pulse(sigma=sigma, height=height)
+        width, start, end = full_width_half_maximum(t, y)
+        assert width == pytest.approx(2 * math.sqrt(2 * math.log(2)) * sigma, rel=2e-3)
+        assert 0.5 * (start + end) == pytest.approx(40.0, abs=0.05)
+        assert equivalent_duration(t, y) == pytest.approx(sigma * math.sqrt(2 * math.pi), rel=2e-3)
+    # not determined: the pulse is cut before it falls to half, or there is no pulse
+    t, y = _gaussian_pulse()
+    assert math.isnan(full_width_half_maximum(t[t < 43.0], y[t < 43.0])[0])
+    assert math.isnan(full_width_half_maximum(t, 0 * y)[0]) and math.isnan(equivalent_duration(t, 0 * y))
+
+
+def test_summary_reports_converging_raft_observables():
+    t, lo = _gaussian_pulse(height=0.1)
+    visc = np.where(t < 20.0, 40.0, 3.0)          # a huge ratio of two near-zero integrals before any raft
+    phi_max = 0.84 * (1 + 0.1 * lo / 0.1)          # thins to phi_rest = 0.84, then thickens 10 % above it
+    series = {"t": t, "phi_Lo": lo, "raft_viscosity_ratio": visc, "phi_max": np.where(t == 0, 1.0, phi_max),
+              "xi_mean": lo, "xi_max": lo}
+    s = TimeSeriesSummary.from_series(series, min_raft_fraction=0.01, rest_phi=0.84)
+    assert s.max_phi_time == 0.0
+    assert s.raft_fwhm == pytest.approx(2 * math.sqrt(2 * math.log(2)) * 5.0, rel=2e-3)
+    assert s.raft_equivalent_duration == pytest.approx(5.0 * math.sqrt(2 * math.pi), rel=2e-3)
+    assert s.peak_raft_viscosity_ratio == 40.0                     # today's peak: before any raft
+    assert s.raft_viscosity_ratio_resolved == 3.0
+    assert lo[t == s.raft_viscosity_ratio_resolved_time][0] >= 0.01
+    assert s.max_phi == 1.0                                        # the unloaded state at t = 0
+    assert s.max_thickening == pytest.approx(0.1, rel=5e-3)       # the largest sample of the peak
+    assert s.max_thickening_time == pytest.approx(40.0, abs=0.5)
+    d = s.to_dict()
+    assert {"raft_fwhm", "raft_equivalent_duration", "raft_viscosity_ratio_resolved", "max_thickening"} <= set(d)
+    assert math.isnan(TimeSeriesSummary.from_series(series).max_thickening)   # no rest state given
+
+
+def test_raft_count_and_mean_area_of_known_discs(mesh, fine_mesh):
+    """Three discs of radius 0.8 µm with φ = 1.2 > φ̄: three rafts of area π 0.8² (error of the cell
+    selection falls with h); a single thick cell is one more raft unless min_area excludes it."""
+    exact = math.pi * 0.8 ** 2
+    errors = []
+    for m in (mesh, fine_mesh):
+        c = m.cell_centers
+        phi = np.full(m.n_cells, 1.0)
+        for p in ((0.0, 0.0), (2.5, 1.0), (-2.0, -2.5)):
+            phi[np.hypot(c[:, 0] - p[0], c[:, 1] - p[1]) < 0.8] = 1.2
+        A = cell_adjacency(m.cell_faces)
+        r = raft_components(m.cell_areas, phi, A, threshold=PHI_BAR)
+        assert r["raft_count"] == 3
+        errors.append(abs(r["raft_mean_area"] / exact - 1))
+        lonely = np.argmin(np.hypot(c[:, 0] - 3.5, c[:, 1] + 2.5))
+        phi[lonely] = 1.2
+        assert raft_components(m.cell_areas, phi, A, threshold=PHI_BAR)["raft_count"] == 4
+        assert raft_components(m.cell_areas, phi, A, threshold=PHI_BAR, min_area=0.5)["raft_count"] == 3
+    assert errors[1] < errors[0] < 0.05, errors
+    r = raft_components(mesh.cell_areas, np.ones(mesh.n_cells), cell_adjacency(mesh.cell_faces))
+    assert r["raft_count"] == 0 and math.isnan(r["raft_mean_area"])
+
+
+@pytest.mark.parametrize("wavelength", [0.8, 1.25, 2.0])
+def test_pattern_wavelength_of_stripes_and_hexagonal_spots(fine_mesh, wavelength):
+    """ξ = 0.1 + 0.05 cos(k·x) (stripes) and the sum of three waves at 120° (hexagonal spots), |k| =
+    2π/λ: the peak of the radially averaged structure factor gives λ within 1.5 %."""
+    m = fine_mesh
+    sf = StructureFactor(m.vertices, m.triangles, 5.0, m.cell_areas)
+    c = m.cell_centers
+    k = 2 * np.pi / wavelength
+    stripes = 0.1 + 0.05 * np.cos(k * c[:, 0])
+    spots = sum(np.cos(k * (math.cos(a) * c[:, 0] + math.sin(a) * c[:, 1])) for a in (0.3, 0.3 + 2.094, 0.3 + 4.189))
+    assert sf.wavelength(stripes) == pytest.approx(wavelength, rel=0.015)
+    assert sf.wavelength(spots) == pytest.approx(wavelength, rel=0.015)
+    assert math.isnan(sf.wavelength(np.full(m.n_cells, 0.1)))
+    obs = pattern_observables(m.cell_areas, stripes, np.ones(m.n_cells), cell_adjacency(m.cell_faces), sf)
+    assert set(obs) == set(PATTERN_COLUMNS) and obs["raft_count"] == 0
+
+
+def test_mean_confidence_interval_is_the_student_t_interval():
+    """[1, 2, 3, 4, 5]: mean 3, s = √2.5, t_0.975,4 = 2.776445 -> half width 2.776445 √2.5/√5 = 1.963243;
+    on normal samples of 8 the 95 % interval covers the true mean in 95 % of 4000 draws (± 1 %)."""
+    mean, half = mean_confidence_interval([1, 2, 3, 4, 5])
+    assert mean == 3.0 and half == pytest.approx(2.7764451051977987 * math.sqrt(2.5) / math.sqrt(5), rel=1e-12)
+    assert mean_confidence_interval([1, 2, 3, 4, 5], level=0.9)[1] == pytest.approx(
+        2.1318467863266495 * math.sqrt(0.5), rel=1e-12)
+    assert mean_confidence_interval([2.0, np.nan]) == (2.0, pytest.approx(math.nan, nan_ok=True))
+    draws = np.random.default_rng(5).normal(1.0, 2.0, size=(4000, 8))
+    covered = [abs(m - 1.0) <= h for m, h in (mean_confidence_interval(d) for d in draws)]
+    assert np.mean(covered) == pytest.approx(0.95, abs=0.01)
