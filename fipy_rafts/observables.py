@@ -476,6 +476,13 @@ def time_above(t, y, threshold: float) -> float:
     return float(sum(b - a for a, b in intervals_above(t, y, threshold)))
 
 
+def _finite_samples(t, y):
+    """The samples (t, y) with finite t and y, as float arrays."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(y)
+    return t[ok], y[ok]
+
+
 def full_width_half_maximum(t, y) -> tuple[float, float, float]:
     """The full width at half maximum of the largest peak of a sampled signal (baseline 0).
 
@@ -488,17 +495,15 @@ def full_width_half_maximum(t, y) -> tuple[float, float, float]:
     -------
     (width, start, end) : floats
     """
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    ok = np.isfinite(t) & np.isfinite(y)
-    t, y = t[ok], y[ok]
+    t, y = _finite_samples(t, y)
     t_peak, y_peak = peak_time(t, y)
     if not y_peak > 0:
         return math.nan, math.nan, math.nan
-    for a, b in intervals_above(t, y, 0.5 * y_peak):
+    half = 0.5 * y_peak
+    for a, b in intervals_above(t, y, half):
         if a <= t_peak <= b:
-            if y[0] > 0.5 * y_peak or y[-1] > 0.5 * y_peak:
-                break
+            if (a == t[0] and y[0] > half) or (b == t[-1] and y[-1] > half):
+                break                                  # still above half at an end of the samples
             return b - a, a, b
     return math.nan, math.nan, math.nan
 
@@ -506,10 +511,7 @@ def full_width_half_maximum(t, y) -> tuple[float, float, float]:
 def equivalent_duration(t, y) -> float:
     """∫ y dt / max y (trapezoidal rule; max refined by :func:`peak_time`): the duration of a
     rectangular pulse of the same height and integral.  NaN when y is not positive."""
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    ok = np.isfinite(t) & np.isfinite(y)
-    t, y = t[ok], y[ok]
+    t, y = _finite_samples(t, y)
     _, y_peak = peak_time(t, y)
     if not y_peak > 0:
         return math.nan

@@ -287,3 +287,12 @@ def test_mean_confidence_interval_is_the_student_t_interval():
     draws = np.random.default_rng(5).normal(1.0, 2.0, size=(4000, 8))
     covered = [abs(m - 1.0) <= h for m, h in (mean_confidence_interval(d) for d in draws)]
     assert np.mean(covered) == pytest.approx(0.95, abs=0.01)
+
+
+def test_fwhm_of_the_largest_of_two_pulses_with_an_earlier_tail():
+    """A signal that starts above half of a later, larger peak's half level still has that peak's
+    FWHM (only the peak's own interval must close within the samples)."""
+    t = np.linspace(0.0, 100.0, 2001)
+    y = 0.06 * np.exp(-t / 3.0) + 0.1 * np.exp(-0.5 * ((t - 60.0) / 4.0) ** 2)
+    assert y[0] > 0.05
+    assert full_width_half_maximum(t, y)[0] == pytest.approx(2 * math.sqrt(2 * math.log(2)) * 4.0, rel=1e-3)

@@ -1,4 +1,4 @@
-"""P1 assembly with exact Jacobians from complex-step pointwise linearisation.
+"""P1 assembly: element residuals and exact Jacobians from pointwise coefficients.
 
 For a pointwise residual ``Res[i, m](Z)`` (field ``i``; ``m = 0`` the
 coefficient of the test value, ``m = 1, 2`` of its gradient) and the
@@ -11,12 +11,16 @@ quadrature point, the element residual and Jacobian are
     K_{a i, b j} = \\sum_q w_q\\, T_{q,a m}\\, M_{q, i m, j n}\\, T_{q, b n},\\qquad
     M_{q, i m, j n} = \\frac{\\partial \\mathrm{Res}_{i m}}{\\partial Z_{j n}}(Z_q)
 
-where ``Z[j, n] = Σ_b T[b, n] U_{b j}`` and ``M`` comes from complex steps:
-``M[:, :, j, n] = Im Res(Z + i h e_{jn}) / h`` (no subtractive cancellation,
-so exact to round-off for ``h = 1e-30``).  The bulk and the rim (facet) terms
-use the same code with skfem's :class:`~skfem.Basis` and
-:class:`~skfem.FacetBasis` (the facet basis carries the adjacent triangle's
-full gradient, which the follower traction needs for det F0).
+where ``Z[j, n] = Σ_b T[b, n] U_{b j}``.  :func:`linearize` gets ``M`` from
+complex steps, ``M[:, :, j, n] = Im Res(Z + i h e_{jn}) / h`` (no subtractive
+cancellation, so exact to round-off for ``h = 1e-30``): the solver uses it for
+the rim (facet) terms, and the bulk's blockwise Jacobian
+(:mod:`fipy_rafts.baseline.jacobian`) is tested against it.  Bulk and rim use
+skfem's :class:`~skfem.Basis` and :class:`~skfem.FacetBasis` (the facet basis
+carries the adjacent triangle's full gradient, which the follower traction
+needs for det F0).  The geometric factor of ``K`` (:func:`test_trial_products`)
+is fixed for a mesh; :func:`patch_gradient_weights` gives second-order
+recovered gradients (the rim's det F0, the cell φ).
 
 The global matrix has a fixed pattern: :class:`SparsePattern` maps every
 local entry to its slot in the CSC data array once, so each Newton iteration
