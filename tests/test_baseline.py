@@ -413,7 +413,7 @@ def test_fixed_steps_through_the_controller_reproduce_the_fixed_step_results(coa
     time.scheme selects the BDF order of the steps."""
     sc = scene_from_dict({"initial": {"noise": 0.02}, "ligand": {"pattern": "spots"},
                           "time": {"adaptive": False, "dt_initial": 0.5, "dt_max": 0.5, "scheme": scheme}})
-    s = MonolithicSolver(coarse_mesh, sc)
+    s = MonolithicSolver(coarse_mesh, sc, predictor=False)       # Newton from the committed state, as stored
     assert s.time_scheme == scheme
     outcomes = s.advance(4.0)
     assert s.t == 4.0 and len(outcomes) == 8 and s.controller.accepted == 8 and s.controller.rejected == 0
@@ -421,10 +421,16 @@ def test_fixed_steps_through_the_controller_reproduce_the_fixed_step_results(coa
     sums, J0 = FIXED_STEP_REFERENCE[scheme]
     np.testing.assert_allclose(s.U.sum(axis=0), sums, rtol=1e-11, atol=1e-13)
     assert s.cell_fields()["J0_element"].mean() == pytest.approx(J0, rel=1e-12)
-    loop = MonolithicSolver(coarse_mesh, sc)
+    loop = MonolithicSolver(coarse_mesh, sc, predictor=False)
     for _ in range(8):
         assert loop.step(0.5).converged
     np.testing.assert_allclose(loop.U, s.U, rtol=0, atol=1e-12)
+    # Newton from the extrapolated state (the default): the same steps within the Newton tolerance, fewer iterations
+    fast = MonolithicSolver(coarse_mesh, sc)
+    extrapolated = fast.advance(4.0)
+    scales = s._field_scales(s.U)
+    assert np.max(np.abs(fast.U - s.U) / scales) < 1e-7
+    assert sum(o.info.iterations for o in extrapolated) < sum(o.info.iterations for o in outcomes)
 
 
 def test_a_failed_newton_is_retried_at_a_quarter_step_until_dt_min(coarse_mesh):

@@ -20,7 +20,8 @@ Discretisation
   species and μ rows and a complex step of the stress in ∇u; rim: complex step of the follower
   traction, :func:`~fipy_rafts.baseline.assembly.linearize`), backtracking line search on the
   Jacobi-scaled residual merit ``‖R_i /(|J_ii| s_f)‖₂/√n`` (``s_f`` field scales, below), and
-  convergence when the scaled update ``max_f ‖δU_f‖∞ / s_f ≤ solver.newton_tolerance``.
+  convergence when the scaled update ``max_f ‖δU_f‖∞ / s_f ≤ solver.newton_tolerance``, from the
+  linear extrapolation of the last two accepted states (``predictor``).
   Field scales ``s_f = max(‖U_f‖∞, floor_f)`` with floors 10⁻³R (u), 10⁻³ (n), 10⁻³·max(G, 1/(2ε)) (μ).
 * Time-step control: :class:`fipy_rafts.stepper.StepController`, the staggered solver's controller
   with the same scene keys (``time.tolerance``, ``error_norm``, ``scheme``, ``dt_*``,
@@ -148,6 +149,10 @@ class MonolithicSolver:
         ``rim_traction(X, N) -> (..., 2)`` at reference points (added to the physics).
     law : ViscosityLaw or None
         Overrides the scene's law (any object with ``value``/``derivative`` of tr C).
+    predictor : bool
+        Start Newton from the linear extrapolation of the last two accepted states (as the
+        staggered solver starts its sweeps; the step's solution changes only within the Newton
+        tolerance); False: from the committed state.
     unknowns : {"auto", "all"}
         ``auto``: the scene model ``"mechanics"`` (given species) solves only u1, u2 and the
         multipliers (assembly, factorisation), the species columns of U held; ``all``: always the
@@ -168,7 +173,7 @@ class MonolithicSolver:
 
     def __init__(self, mesh, scene, *, linear_solver=None, time_scheme=None, quadrature_order=4,
                  ordering="interleaved", chunk_size=256, rim_gradient="recovered", body_force=None,
-                 rim_traction=None, law=None, unknowns="auto"):
+                 rim_traction=None, law=None, unknowns="auto", predictor=True):
         from skfem import MeshTri
 
         time_scheme = scene.time.scheme if time_scheme is None else time_scheme
@@ -183,6 +188,7 @@ class MonolithicSolver:
             linear_solver = LinearSolverOptions(method=linear_solver)
         self.skmesh = MeshTri(np.asarray(mesh.vertices, float).T.copy(), np.asarray(mesh.triangles).T.copy())
         self.growth_limit = None
+        self.predictor = bool(predictor)
         if scene.time.growth_limit > 0:
             from ..stability import GrowthRateLimit
             from ..viscosity import make_law
@@ -581,7 +587,11 @@ class MonolithicSolver:
         hist = self._history(coeffs)
         t_new = self.t + dt
         alpha = self.alpha(t_new)
-        U, lam, ok, rec = self.newton(self.U, self.lam, coeffs[0], hist, alpha)
+        U0 = self.U
+        if self.predictor and self.U_prev is not None and self.dt_prev:
+            U0 = bdf_step(2, dt, self.dt_prev).extrapolate(self.U, self.U_prev)
+            U0[:, self.n_unknowns:] = self.U[:, self.n_unknowns:]          # given fields stay
+        U, lam, ok, rec = self.newton(U0, self.lam, coeffs[0], hist, alpha)
         info = StepInfo(t=t_new, dt=dt, converged=ok, iterations=len(rec["updates"]), residuals=rec["residuals"],
                         raw_residuals=rec["raw"], updates=rec["updates"], damping=rec["damping"],
                         multipliers=lam, seconds=0.0, linear_seconds=self.linear.seconds - lin0,
