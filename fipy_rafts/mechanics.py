@@ -108,9 +108,10 @@ state may differ).  Each iteration first tries x ← x − J̃⁻¹ R(x) with th
 factor J̃ (no line search) and accepts it only if ‖R‖ drops by the factor
 θ = ``reuse_contraction`` (or meets the tolerance); otherwise the step is
 discarded, the Jacobian is factorised at x and an exact damped Newton step is
-taken.  An accepted reused step also drops the kept factor when the steps
-still needed at its observed contraction would cost more than one
-factorisation (measured costs).  The stopping test is the same ‖R‖ ≤ tol · S,
+taken.  An accepted reused step also drops the kept factor when more than
+:data:`REUSE_MAX_REMAINING` steps would still be needed at its observed
+contraction (a count, so the iteration path does not depend on the machine's
+load).  The stopping test is the same ‖R‖ ≤ tol · S,
 so a converged result is the same discrete solution as with exact Newton (to
 the tolerance); a rejected reuse costs one residual evaluation and one solve.
 Partial solves (``solve(..., max_iterations=k, require_convergence=False)``)
@@ -145,6 +146,12 @@ log = logging.getLogger(__name__)
 
 __all__ = ["MechanicsSolver", "MechanicsResult", "MechanicsError", "homogeneous_stretch",
            "homogeneous_creep_rhs", "nominal_stress", "nominal_stress_and_tangent"]
+
+
+#: a kept factor is dropped when more reused steps than this would still be needed (one reused step,
+#: a triangular solve and a residual, costs about a quarter of a factorisation with assembly at
+#: 3k–12k cells, runs/bench_mechanics.py)
+REUSE_MAX_REMAINING = 4
 
 
 class MechanicsError(RuntimeError):
@@ -547,7 +554,6 @@ class MechanicsSolver:
         self._direct = {}
         self._perm = None
         self._kept = None          # (key, _BorderedLU) of the last exact Jacobian (jacobian_reuse)
-        self._factor_seconds = 0.0  # wall seconds of the last full factorisation (assembly included)
         self._pre, self._pre_key, self._pre_stale = None, None, False
 
     # ------------------------------------------------------------------ pieces
@@ -764,9 +770,11 @@ class MechanicsSolver:
         lu = _BorderedLU(A, sigma, self.C, self._pins, self._direct_solver(kind), rhs=rhs)
         timings["factor"] += time.perf_counter() - toc
         timings["factorizations"] += 1
-        if kind == "full":
-            self._factor_seconds = time.perf_counter() - tic
         return lu
+
+    def drop_kept_factor(self):
+        """Forget the kept Jacobian factor (modified Newton starts from a fresh Jacobian)."""
+        self._kept = None
 
     def _reuse_key(self, dt):
         """Kept factors are reused for the same law, moduli and kind of step (elastic or viscous)."""
@@ -833,8 +841,9 @@ class MechanicsSolver:
 
         A step is accepted when ‖R_new‖ ≤ θ ‖R‖ (θ = ``reuse_contraction``) or R_new meets the
         tolerance.  After an accepted step the kept factor is dropped (the next iteration refactors)
-        when the steps still needed at the observed contraction ρ, log(tol S/‖R_new‖)/log ρ, would
-        cost more than one factorisation (both costs as measured in this solver)."""
+        when the steps still needed at the observed contraction ρ, log(tol S/‖R_new‖)/log ρ, exceed
+        :data:`REUSE_MAX_REMAINING` (a count, not a timing, so that the iteration path and the result
+        do not depend on the machine's load)."""
         if self._kept is None or self._kept[0] != self._reuse_key(loads.dt):
             return None
         tic = time.perf_counter()
@@ -848,10 +857,9 @@ class MechanicsSolver:
                 r_new = np.linalg.norm(r_try)
                 rho = r_new / np.linalg.norm(r)
                 if rho <= self.reuse_contraction or r_new <= tolerance * scale:
-                    step_seconds = time.perf_counter() - tic
                     if r_new > tolerance * scale and rho > 0.0:
                         remaining = np.log(tolerance * scale / r_new) / np.log(rho)
-                        if remaining * step_seconds > self._factor_seconds:
+                        if remaining > REUSE_MAX_REMAINING:
                             self._kept = None
                     return x + dx, r_try, info_try, r_new / scale
         timings["rejected_reuse"] += 1

@@ -198,7 +198,7 @@ class SolverConfig:
     newton_tolerance: float = _f(1e-8, "", "relative nonlinear residual of the mechanics", _positive)
     mechanics_newton: str = _f("modified", "choice", "mechanics Newton: exact (a new Jacobian every "
                                "iteration) or modified (the LU of the last Jacobian kept while it contracts, "
-                               "across sweeps and steps; same converged answer)", choices=("exact", "modified"))
+                               "across the sweeps of a step; same converged answer)", choices=("exact", "modified"))
     newton_max_iterations: int = _f(20, "int", "Newton iterations per mechanics solve",
                                     lambda n: None if n >= 1 else "must be >= 1")
     linear_solver: str = _f("lu", "choice", "linear solver (Krylov options are checked against LU)",
@@ -219,6 +219,8 @@ class ObservablesConfig:
     raft_threshold: float = _f(1.1, "", "phi_bar of the raft selector", _positive)
     raft_sharpness: float = _f(50.0, "", "chi of the raft selector", _positive)
     lifespan_threshold: float = _f(0.05, "", "raft lifespan: time with phi_Lo above this", _open_fraction)
+    min_raft_fraction: float = _f(0.01, "", "smallest phi_Lo at which the raft viscosity ratio counts for its "
+                                  "resolved peak (a ratio of two near-zero integrals below it)", _open_fraction)
 
 
 @dataclasses.dataclass(frozen=True)

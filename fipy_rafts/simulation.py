@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from .observables import TIME_SERIES_COLUMNS, TimeSeriesSummary, snapshot_observables
-from .output import (CheckpointError, RunDirectory, TimeSeriesWriter, read_checkpoint, read_timeseries,
-                     write_checkpoint, write_snapshot)
+from .output import (CheckpointError, RunDirectory, TimeSeriesWriter, read_checkpoint, read_snapshot,
+                     read_timeseries, write_checkpoint, write_snapshot)
 
 log = logging.getLogger(__name__)
 
@@ -41,8 +41,23 @@ def _viscosity_terms(scene):
     return v.eta0, tau
 
 
+def rest_state(scene) -> tuple[float, float]:
+    """(φ_rest, creep time) of the scene's membrane: the homogeneous follower equilibrium at W = 0,
+    K_r = 1 (:func:`wellmixed.homogeneous_stretch`) and ten Kelvin–Voigt relaxation times of the
+    linearised homogeneous creep, 3η/(G J0 (1 + 2/J0³)) with η at the rest state."""
+    from .viscosity import make_law
+    from .wellmixed import homogeneous_stretch
+    P = scene.parameters
+    J0 = homogeneous_stretch(P.shear_modulus, P.outer_pressure)
+    eta = float(make_law(scene.viscosity).value(2 * J0 + J0 ** -2))
+    return 1.0 / J0, 10 * 3 * eta / (P.shear_modulus * J0 * (1 + 2 / J0 ** 3))
+
+
 def _summary(series, scene) -> dict:
-    s = TimeSeriesSummary.from_series(series, scene.observables.lifespan_threshold).to_dict()
+    obs = scene.observables
+    rest_phi, creep_time = rest_state(scene)
+    s = TimeSeriesSummary.from_series(series, obs.lifespan_threshold, min_raft_fraction=obs.min_raft_fraction,
+                                      rest_phi=rest_phi, creep_time=creep_time).to_dict()
     return {k: v for k, v in s.items() if not isinstance(v, (list, tuple))}
 
 
@@ -94,6 +109,9 @@ class Simulation:
         #: fields at the snapshot times, kept in memory when ``capture`` is set (comparisons)
         self.capture = False
         self.captured = {}
+        #: pattern observables (raft count, mean raft area, wavelength) at the snapshot times
+        self.patterns = {}
+        self._pattern_tools = None
         self.series = []
 
     # ---------------------------------------------------------- initialise
@@ -323,12 +341,27 @@ class Simulation:
             self._last_log = now
         self.timing["write"] += time.perf_counter() - t0
 
+    def pattern(self, fields=None) -> dict:
+        """Raft count, mean raft area and the dominant wavelength of ξ now
+        (:func:`observables.pattern_observables`; the mesh operators are built at the first call)."""
+        from .observables import StructureFactor, cell_adjacency, pattern_observables
+        if self._pattern_tools is None:
+            m = self.mesh
+            self._pattern_tools = (cell_adjacency(m.cell_faces),
+                                   StructureFactor(m.vertices, m.triangles, self.scene.mesh.radius, m.cell_areas))
+        f = self.fields() if fields is None else fields
+        adjacency, structure = self._pattern_tools
+        return pattern_observables(self.mesh.cell_areas, f["xi"], f["phi"], adjacency, structure,
+                                   raft_threshold=self.scene.observables.raft_threshold)
+
     def _snapshot(self):
+        f = self.fields()
+        if self.scene.mesh.shape == "disk":
+            self.patterns[float(self.t)] = self.pattern(f)
         if self.capture:
-            self.captured[float(self.t)] = {k: np.array(v) for k, v in self.fields().items()}
+            self.captured[float(self.t)] = {k: np.array(v) for k, v in f.items()}
         if self.run is None:
             return
-        f = self.fields()
         stem = self.run.snapshot_stem(self.t)
         write_snapshot(stem, self.mesh, self.t, f, vtu=self.scene.output.vtu)
         if self.scene.output.figures:
@@ -356,6 +389,13 @@ class Simulation:
             self.writer.close()
             series = read_timeseries(self.run.timeseries_path)
             summary.update(_summary(series, self.scene))
+            if self.scene.mesh.shape == "disk":           # snapshots written before a restart
+                for path in sorted(self.run.snapshots_dir.glob("t*.npz")):
+                    snap = read_snapshot(path)
+                    if snap["t"] not in self.patterns:
+                        self.patterns[snap["t"]] = self.pattern(snap["fields"])
+            for t, values in sorted(self.patterns.items()):
+                summary.update({f"{k}@{t:g}s": v for k, v in values.items()})
             if self.scene.output.figures:
                 from .plots import plot_timeseries
                 plot_timeseries(self.run.timeseries_path, self.run.figures_dir / "timeseries.png",

@@ -537,6 +537,10 @@ class StaggeredStepper:
         self.mech = result
         if result is not None:
             self.mech_state = np.array(result.state)
+        if self.mechanics is not None and hasattr(self.mechanics, "drop_kept_factor"):
+            # modified Newton keeps its Jacobian factor within a step only, so that every step (and a
+            # restart from a checkpoint) begins from the same solver state
+            self.mechanics.drop_kept_factor()
         self.dt_prev = float(dt)
         self.t = self.t + dt if t_new is None else float(t_new)
         self._trial = None

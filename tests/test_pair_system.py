@@ -113,6 +113,7 @@ def test_coupled_run_is_unchanged_by_the_fast_assembly():
     fields = {}
     for assembly in ("fast", "fipy"):
         scene = load_scene(path, [f"solver.species_assembly='{assembly}'", "time.end=40", "output.figures=false",
+                                  "solver.mechanics_newton='exact'",
                                   "output.vtu=false", "mesh.cell_size=0.8",
                                   "output.snapshot_times=[]"])
         sim = Simulation(scene, None)
