@@ -1,4 +1,4 @@
-"""Reaction kinetics Γ_i and the remodelling Jacobian K_r (MODEL.md §3–§4).
+"""Reaction kinetics Γ_i and the remodelling Jacobian K_r (model guide §3–§4).
 
 Lotka–Volterra terms (rates in 1/s)::
 

@@ -1,4 +1,4 @@
-"""Ligand source α_ξ(x, t) = k_b (Q_L/Q) ι(x) g(t)  (MODEL.md §4).
+"""Ligand source α_ξ(x, t) = k_b (Q_L/Q) ι(x) g(t)  (model guide §4).
 
 Time kernels g(t) (1/s, unit integral) live in :data:`KERNELS`; spatial
 patterns ι(x) ≥ 0 (mean 1 over the domain) in :data:`PATTERNS`.  Adding one

@@ -5,7 +5,7 @@ The geometry lives in the repository's ``geometry/`` folder as ``.geo`` files
 through the gmsh parser, merges the file with the gmsh Python API, meshes it
 with Frontal-Delaunay triangles and builds a :class:`fipy.meshes.mesh2D.Mesh2D`
 straight from the triangles (FiPy's own ``Gmsh2D`` shells out to a ``gmsh``
-executable and reads only ASCII MSH 2.2; see ``shared/FIPY_NOTES.md``).
+executable and reads only ASCII MSH 2.2).
 
 Triangles are cached as ``.npz`` files keyed by the mesh parameters, the
 geometry file's contents and the gmsh version, in ``$FIPY_RAFTS_CACHE`` or

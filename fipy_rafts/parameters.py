@@ -1,4 +1,4 @@
-"""Named parameter sets (MODEL.md §6).
+"""Named parameter sets (model guide §6).
 
 The paper's table gives ε = 0.05 "Pa⁻¹" and γ = 0.1 "Pa·µm²".  Read in Pa,
 the double well (≈ 5 Pa) and the gradient term are ~10⁶ times weaker than the
@@ -13,7 +13,7 @@ drives it into the spinodal region with a fastest wavelength ≈ 1 µm.
     ε = 0.05 Pa⁻¹ = 5·10⁴ MPa⁻¹, γ = 0.1 Pa·µm² = 10⁻⁷ MPa·µm².  A hard case
     that ``fipy-rafts analyze`` flags as unresolvable on any practical mesh.
 
-All other values are the paper's table (MODEL.md §6), in internal units
+All other values are the paper's table (model guide §6), in internal units
 (µm, s, MPa): L = 7·10⁻¹⁷ m²/(Pa·s) = 70 µm²/(MPa·s).
 """
 from __future__ import annotations

@@ -81,8 +81,8 @@ class MeshConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Physics:
-    """[parameters]: physical parameters (MODEL.md §2–§6), internal units µm, s, MPa."""
-    set: str = _f("consistent", "choice", "named parameter set for epsilon and gamma (MODEL.md §6)",
+    """[parameters]: physical parameters (model guide §2–§6), internal units µm, s, MPa."""
+    set: str = _f("consistent", "choice", "named parameter set for epsilon and gamma (model guide §6)",
                   choices=tuple(PARAMETER_SETS))
     young_modulus: float = _f(5.0, "stress", "Young's modulus E (G = E/3); paper range 2-13 MPa", _positive)
     outer_pressure: float = _f(0.8, "stress", "outer pressure p_o of the follower traction; 0-1.2 MPa",
@@ -134,7 +134,7 @@ class Physics:
 
 @dataclasses.dataclass(frozen=True)
 class ViscosityConfig:
-    """[viscosity]: Kelvin-Voigt viscosity law (MODEL.md §5; fipy_rafts.viscosity)."""
+    """[viscosity]: Kelvin-Voigt viscosity law (model guide §5; fipy_rafts.viscosity)."""
     law: str = _f("strain-sensitive", "choice", "a registered law (fipy_rafts.viscosity.LAWS)",
                   choices=("newtonian", "strain-sensitive"))
     eta0: float = _f(1e-4, "viscosity", "eta (newtonian) or eta0 (strain-sensitive); 100 Pa s", _nonneg)
@@ -212,7 +212,7 @@ class SolverConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ObservablesConfig:
-    """[observables]: raft selector f = 1 + tanh(chi (phi - phi_bar)) and thresholds (MODEL.md §7)."""
+    """[observables]: raft selector f = 1 + tanh(chi (phi - phi_bar)) and thresholds (model guide §7)."""
     raft_threshold: float = _f(1.1, "", "phi_bar of the raft selector", _positive)
     raft_sharpness: float = _f(50.0, "", "chi of the raft selector", _positive)
     lifespan_threshold: float = _f(0.05, "", "raft lifespan: time with phi_Lo above this", _open_fraction)

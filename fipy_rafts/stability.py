@@ -2,7 +2,7 @@
 
 Perturb a uniform state (ξ, ζ) by δn_j exp(s t + i k·x).  Linearised about
 the undeformed membrane, the mechanics gives the heterogeneous thickening
-δφ ≈ Σ_j w_j δn_j / (4 G̃) with G̃ = G + η s (Kelvin–Voigt; MODEL.md §2, §6),
+δφ ≈ Σ_j w_j δn_j / (4 G̃) with G̃ = G + η s (Kelvin–Voigt; model guide §2, §6),
 so with A_ij(s) = f″(n_i) δ_ij − w_i w_j / (4 G̃) the chemical potentials are
 δμ_i = Σ_j (A_ij + γ k² δ_ij) δn_j.  The flux ∇·(L_i ∇(K_r μ_i)) then gives
 
@@ -12,7 +12,7 @@ so with A_ij(s) = f″(n_i) δ_ij − w_i w_j / (4 G̃) the chemical potentials 
 where K_r′ = ∂K_r/∂ξ = ∂K_r/∂ζ, μ⁰_i = f′(n_i) − w_i (φ⁰ − 1) is the base
 chemical potential with φ⁰ the homogeneous state of the base (outer pressure
 and W = Σ w_i (n_i − n_i⁰) included, :func:`wellmixed.homogeneous_stretch`), and m = 1
-keeps the remodelling ("morphotaxis") part of the flux (MODEL.md §6 states the
+keeps the remodelling ("morphotaxis") part of the flux (model guide §6; the
 relation without it: ``morphotaxis=False``).  Reactions (rates ~1e-3 s⁻¹) are
 left out: they are 10⁴–10⁷ times slower than the pattern-forming modes.
 

@@ -1,4 +1,4 @@
-"""Viscosity laws of the Kelvin–Voigt membrane (MODEL.md §5).
+"""Viscosity laws of the Kelvin–Voigt membrane (model guide §5).
 
 A law maps the right Cauchy–Green trace ``tr C = |F0|² + φ²`` to η (MPa·s)
 and gives dη/d(tr C) for Newton Jacobians.  Laws live in :data:`LAWS`; a new

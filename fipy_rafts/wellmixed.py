@@ -2,7 +2,7 @@
 
 With uniform fractions, a uniform ligand source (ι ≡ 1) and u = 0 initially,
 every flux vanishes and the membrane stays homogeneous, F0 = λ I.  Then
-(MODEL.md §9)
+(model guide §9)
 
     ξ̇ = ξ (α(t) − δ_ξ − β_ξζ ζ),   α(t) = k_b (Q_L/Q) g(t)
     ζ̇ = ζ (−δ_ζ + β_ζξ ξ)
@@ -45,7 +45,7 @@ def homogeneous_residual(J0, G, p_o, W=0.0, Kr=1.0):
 
 
 def homogeneous_stretch(G, p_o, W=0.0, Kr=1.0) -> float:
-    """Root J0 of G (J0 − J0⁻²) + W/J0 = p_o/K_r (MODEL.md §9).
+    """Root J0 of G (J0 − J0⁻²) + W/J0 = p_o/K_r (model guide §9).
 
     Multiplying by J0² gives the cubic G J0³ − (p_o/K_r) J0² + W J0 − G = 0.
     Of its positive real roots the stable one (h′(J0) > 0) closest to the
