@@ -2,11 +2,16 @@
 
 GPCR (ξ) and MRP (ζ) fractions phase-separate by Cahn–Hilliard dynamics with
 Lotka–Volterra kinetics and a ligand source, coupled to a finite-strain,
-incompressible, neo-Hookean, Kelvin–Voigt membrane on a disk.  The physics is
-in the repository's MODEL notes; the public API is flat:
+incompressible, neo-Hookean, Kelvin–Voigt membrane on a disk.  The model, its
+closures and its verification are in ``fipy_rafts/model_guide.md``; the public
+API is flat:
 
->>> import fipy_rafts as fr                                    # doctest: +SKIP
->>> scene = fr.load_scene("runs/reference.toml")               # doctest: +SKIP
+>>> import fipy_rafts as fr
+>>> scene = fr.scene_from_dict({"mesh": {"cell_size": "1 um"}, "viscosity": {"eta0": "100 Pa*s"}})
+>>> scene.mesh.cell_size, f"{scene.viscosity.eta0:.3g} MPa s", scene.parameters.couplings
+(1.0, '0.0001 MPa s', (2.625, 1.125))
+>>> round(1 / fr.homogeneous_stretch(scene.parameters.shear_modulus, scene.parameters.outer_pressure), 4)
+0.8416
 """
 from .mesh import MeshSpec, MembraneMesh, build_mesh
 from .scene import Scene, SceneError, load_scene, scene_from_dict

@@ -247,8 +247,9 @@ def build_mesh(spec: MeshSpec | None = None, *, cache: bool = True, **kwargs) ->
 
     Examples
     --------
-    >>> mesh = build_mesh(MeshSpec(radius=5.0, cell_size=0.5))   # doctest: +SKIP
-    >>> mesh.n_cells                                              # doctest: +SKIP
+    >>> mesh = build_mesh(MeshSpec(radius=5.0, cell_size=1.0), cache=False)
+    >>> mesh.n_cells, round(float(mesh.cell_areas.sum()), 3)      # the polygon inside the circle (78.540)
+    (206, 78.036)
     """
     if spec is None:
         spec = MeshSpec(**kwargs)

@@ -82,8 +82,13 @@ def atomic_path(path, suffix: str | None = None):
 
     Examples
     --------
-    >>> with atomic_path("fig.png") as tmp:        # doctest: +SKIP
-    ...     figure.savefig(tmp)
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     target = Path(folder) / "table.csv"
+    ...     with atomic_path(target) as tmp:
+    ...         _ = tmp.write_text("t,xi")
+    ...     print(target.read_text(), [p.name for p in Path(folder).iterdir()])
+    t,xi ['table.csv']
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -921,7 +921,7 @@ class CahnHilliard:
     PFHub benchmark 1 (h = 5, a = 0.3, b = 0.7, κ = 2, M = 5) on a coarse square, one step:
 
     >>> from fipy_rafts import build_mesh, MeshSpec
-    >>> mesh = build_mesh(MeshSpec(shape="square", radius=100.0, cell_size=20.0))
+    >>> mesh = build_mesh(MeshSpec(shape="square", radius=100.0, cell_size=20.0), cache=False)
     >>> ch = CahnHilliard(mesh, mobility=5.0, well_height=5.0, gradient_coefficient=2.0,
     ...                   n0=0.5, wells=(0.3, 0.7))
     >>> info = ch.step(1.0)

@@ -152,9 +152,12 @@ class MonolithicSolver:
 
     Examples
     --------
-    >>> solver = MonolithicSolver(build_mesh(scene.mesh_spec()), scene)   # doctest: +SKIP
-    >>> info = solver.step(1.0); info.converged, info.residuals           # doctest: +SKIP
-    >>> cells = solver.cell_fields()                                      # doctest: +SKIP
+    >>> from fipy_rafts import build_mesh, scene_from_dict
+    >>> scene = scene_from_dict({"mesh": {"cell_size": "2 um"}})
+    >>> solver = MonolithicSolver(build_mesh(scene.mesh_spec(), cache=False), scene)
+    >>> info = solver.step(1.0)
+    >>> info.converged, info.iterations <= 10, sorted(solver.cell_fields())[:4]
+    (True, True, ['J0', 'Kr', 'area', 'eta'])
     """
 
     def __init__(self, mesh, scene, *, linear_solver=None, time_scheme="bdf1", quadrature_order=4,
