@@ -14,6 +14,7 @@ API is flat:
 0.8416
 """
 from .mesh import MeshSpec, MembraneMesh, build_mesh
+from .output import read_snapshot, read_timeseries
 from .scene import Scene, SceneError, load_scene, scene_from_dict
 from .stability import analyze_scene, growth_rate
 from .units import UnitError, to_internal
@@ -36,4 +37,4 @@ def __getattr__(name):
 __all__ = ["MeshSpec", "MembraneMesh", "build_mesh", "Scene", "SceneError", "load_scene",
            "scene_from_dict", "UnitError", "to_internal", "analyze_scene", "growth_rate", "LAWS", "make_law",
            "homogeneous_stretch", "solve_well_mixed", "SpeciesSolver", "CahnHilliard", "MechanicsSolver",
-           "Simulation", "run_scene", "MonolithicSolver", "__version__"]
+           "Simulation", "run_scene", "MonolithicSolver", "read_timeseries", "read_snapshot", "__version__"]
