@@ -175,8 +175,8 @@ class TimeConfig:
     dt_min: float = _f(1e-7, "time", "smallest step; reaching it stops the run", _positive)
     dt_max: float = _f(20.0, "time", "largest step", _positive)
     adaptive: bool = _f(True, "bool", "adapt the step to the error estimate")
-    scheme: str = _f("bdf1", "choice", "time integrator of the coupled step: bdf1 (backward Euler) or "
-                     "variable-step bdf2 (second order; the first step is bdf1)", choices=("bdf1", "bdf2"))
+    scheme: str = _f("bdf2", "choice", "time integrator of the coupled step: variable-step bdf2 (second "
+                     "order; the first step is bdf1) or bdf1 (backward Euler)", choices=("bdf1", "bdf2"))
     tolerance: float = _f(1e-3, "", "local error tolerance of the adaptive step", _positive)
     error_norm: str = _f("max", "choice", "norm of the local error estimate over the cells: max, or the "
                          "area-weighted root mean square", choices=("max", "rms"))
@@ -196,6 +196,9 @@ class SolverConfig:
     max_sweeps: int = _f(30, "int", "sweeps per step before the step is rejected",
                          lambda n: None if n >= 1 else "must be >= 1")
     newton_tolerance: float = _f(1e-8, "", "relative nonlinear residual of the mechanics", _positive)
+    mechanics_newton: str = _f("modified", "choice", "mechanics Newton: exact (a new Jacobian every "
+                               "iteration) or modified (the LU of the last Jacobian kept while it contracts, "
+                               "across sweeps and steps; same converged answer)", choices=("exact", "modified"))
     newton_max_iterations: int = _f(20, "int", "Newton iterations per mechanics solve",
                                     lambda n: None if n >= 1 else "must be >= 1")
     linear_solver: str = _f("lu", "choice", "linear solver (Krylov options are checked against LU)",

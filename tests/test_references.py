@@ -24,7 +24,7 @@ PENDING = {
     ("fipy_rafts/baseline/__init__.py", "MODEL.md"), ("fipy_rafts/baseline/reference.py", "MODEL.md"),
     ("fipy_rafts/cli.py", "MODEL.md"), ("fipy_rafts/mechanics.py", "MODEL.md"),
     ("fipy_rafts/mechanics.py", "FIPY_NOTES.md"), ("fipy_rafts/observables.py", "MODEL.md"),
-    ("fipy_rafts/species.py", "MODEL.md"), ("fipy_rafts/species.py", "FIPY_NOTES.md"),
+    ("fipy_rafts/species.py", "MODEL.md"),
     ("tests/test_baseline.py", "MODEL.md"), ("tests/test_ligand.py", "MODEL.md"),
     ("tests/test_mechanics.py", "MODEL.md"), ("tests/test_observables.py", "MODEL.md"),
     ("tests/test_species.py", "MODEL.md"), ("tests/test_stability.py", "MODEL.md"),
