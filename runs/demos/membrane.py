@@ -29,7 +29,7 @@
 # Gmsh disk: the elastic states against the root of the cubic (numpy), and the creep against the
 # ODE (scipy), with backward Euler and with BDF2 steps, showing their orders.
 #
-# **Cost.** About 9 s of CPU at the default size (755 cells, 4 elastic solves, 112 creep steps).
+# **Cost.** About 5 s of CPU at the default size (755 cells, 4 elastic solves, 112 creep steps).
 #
 # **Run.** `OMP_NUM_THREADS=1 python runs/demos/membrane.py`.  It prints two tables and a check
 # line, writes `results/demos/membrane.png`, and exits with status 1 if the check fails.

@@ -37,7 +37,7 @@
 # The independent number is the entry time: the time at which the **well-mixed ODE** (the 0D
 # model, no mesh) reaches the spinodal edge ξ_s of the **dispersion relation**.
 #
-# **Cost.** About 20 s of CPU at the default size (302 cells, two runs to t ≈ 200 and 250 s).
+# **Cost.** About 9 s of CPU at the default size (302 cells, two runs to t ≈ 200 and 250 s).
 #
 # **Run.** `OMP_NUM_THREADS=1 python runs/demos/raft_burst.py`.  It prints a table and a check line,
 # writes `results/demos/raft_burst.png`, and exits with status 1 if the check fails.
@@ -51,7 +51,7 @@ MECHANICS = "auto"            # solver.mechanics; "local-linear" (φ = 1 + W/(4G
 SCHEME = "bdf2"
 TOLERANCE = 1e-3
 DT_MAX = 5.0                  # s: accurate well-mixed kinetics before the burst
-GROWTH_LIMITS = (0.5, 0.0)   # main(growth_limits=(0.5, 0.25, 0.0)) adds the halved limit (+12 s)
+GROWTH_LIMITS = (0.5, 0.0)   # main(growth_limits=(0.5, 0.25, 0.0)) adds the halved limit (+5 s)
 END = 300.0                   # s: a run without a burst by then reports none
 BURST_SPREAD = 0.2            # the burst: max ξ − min ξ above this
 CHECK_DELAY = 15.0            # s: the limited burst must come within this after the entry ...

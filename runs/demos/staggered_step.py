@@ -44,7 +44,7 @@
 # split, with Gauss–Seidel, Aitken and Anderson sweeps.  The check compares the hand-made step
 # with the packaged `StaggeredStepper.solve_step(bdf)` from the same state.
 #
-# **Cost.** About 4 s of CPU at the default size (302 cells, four hand-made steps and the packaged one).
+# **Cost.** About 2 s of CPU at the default size (302 cells, four hand-made steps and the packaged one).
 #
 # **Run.** `OMP_NUM_THREADS=1 python runs/demos/staggered_step.py`.  It prints the sweep
 # residuals and a check line, writes `results/demos/staggered_step.png`, and exits with status 1

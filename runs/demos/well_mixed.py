@@ -27,7 +27,7 @@
 # out by hand below (scipy's `solve_ivp`, the kernel from `scipy.stats`), not with the package's
 # own 0D model (which is shown too).
 #
-# **Cost.** About 15 s of CPU on one core at the default size (two spatial runs of one hour of
+# **Cost.** About 7 s of CPU on one core at the default size (two spatial runs of one hour of
 # simulated time, 58 cells); the test runs a shorter window.
 #
 # **Run.** `OMP_NUM_THREADS=1 python runs/demos/well_mixed.py` (or open it in Jupyter with
