@@ -5,7 +5,7 @@ The geometry lives in the repository's ``geometry/`` folder as ``.geo`` files
 through the gmsh parser, merges the file with the gmsh Python API, meshes it
 with Frontal-Delaunay triangles and builds a :class:`fipy.meshes.mesh2D.Mesh2D`
 straight from the triangles (FiPy's own ``Gmsh2D`` shells out to a ``gmsh``
-executable and reads only ASCII MSH 2.2; see ``shared/FIPY_NOTES.md``).
+executable and reads only ASCII MSH 2.2).
 
 Triangles are cached as ``.npz`` files keyed by the mesh parameters, the
 geometry file's contents and the gmsh version, in ``$FIPY_RAFTS_CACHE`` or
@@ -247,8 +247,9 @@ def build_mesh(spec: MeshSpec | None = None, *, cache: bool = True, **kwargs) ->
 
     Examples
     --------
-    >>> mesh = build_mesh(MeshSpec(radius=5.0, cell_size=0.5))   # doctest: +SKIP
-    >>> mesh.n_cells                                              # doctest: +SKIP
+    >>> mesh = build_mesh(MeshSpec(radius=5.0, cell_size=1.0), cache=False)
+    >>> mesh.n_cells, round(float(mesh.cell_areas.sum()), 3)      # the polygon inside the circle (78.540)
+    (206, 78.036)
     """
     if spec is None:
         spec = MeshSpec(**kwargs)
