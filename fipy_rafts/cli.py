@@ -1,25 +1,39 @@
 """The ``fipy-rafts`` command.
 
-    fipy-rafts run SCENE [--set section.key=value ...] [--output DIR] [--restart]
+    fipy-rafts run SCENE [--set section.key=value ...] [--output DIR] [--restart | --overwrite]
     fipy-rafts analyze SCENE [--set ...] [--json] [--relation full|model]
+    fipy-rafts compare SCENE [--set ...] [--ladder HF:TF ...] [--solvers ...] [--reference ...]
     fipy-rafts show-defaults
     fipy-rafts scenes
 
 SCENE is a path to a TOML file or the name of a scene in the repository's
 ``runs/`` folder (``reference`` means ``runs/reference.toml``).  Nothing else
 in the package imports this module.
+
+Exit status: 0 done; 2 refused input (scene, command line, run folder, mesh),
+one line on stderr, nothing written; 3 the run stopped with a diagnosis; 128 +
+the signal number when SIGINT (130) or SIGTERM (143) interrupted a run (its
+last accepted step is checkpointed); 141 when stdout was closed early.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
+from .interrupts import Interrupted
+from .mesh import MeshError
+from .output import RunFolderError
 from .scene import SceneError, describe_defaults, load_scene
 
 log = logging.getLogger("fipy_rafts")
+
+
+#: solvers of `fipy-rafts compare`
+SOLVERS = ("staggered", "monolithic")
 
 
 def runs_dir() -> Path:
@@ -55,8 +69,15 @@ def _scenes_epilog() -> str:
     return "\n".join(lines)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (and exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="fipy-rafts", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Chemo-mechanics of lipid rafts: Cahn-Hilliard GPCR/MRP species on a "
                     "visco-hyperelastic membrane (FiPy).", epilog=_scenes_epilog())
@@ -73,6 +94,8 @@ def _parser() -> argparse.ArgumentParser:
     scene_args(r)
     r.add_argument("--output", help="results folder (default: <output.directory>/<scene.name>)")
     r.add_argument("--restart", action="store_true", help="resume from the run folder's checkpoint")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the results of an earlier run in the folder (without it such a folder is refused)")
     a = sub.add_parser("analyze", help="linear stability of the scene's rest state and of uniform states")
     scene_args(a)
     a.add_argument("--json", action="store_true", help="machine-readable output")
@@ -82,13 +105,28 @@ def _parser() -> argparse.ArgumentParser:
     scene_args(c)
     c.add_argument("--ladder", nargs="+", default=None, metavar="HF:TF",
                    help="cell-size and tolerance factors relative to the scene's, e.g. 2:4 1.4:2 1:1")
-    c.add_argument("--reference", choices=("staggered", "monolithic"), default="monolithic",
-                   help="solver whose finest run is the reference")
-    c.add_argument("--solvers", nargs="+", default=["staggered", "monolithic"])
+    c.add_argument("--reference", choices=SOLVERS, default="monolithic",
+                   help="solver whose finest run is the reference (one of --solvers)")
+    c.add_argument("--solvers", nargs="+", choices=SOLVERS, default=list(SOLVERS))
     c.add_argument("--output", help="folder for the table and plot (default: results/<name>-compare)")
     sub.add_parser("show-defaults", help="every scene key with its default and meaning")
     sub.add_parser("scenes", help="list the scenes in runs/")
     return p
+
+
+def _ladder(items) -> list[tuple[float, float]]:
+    """``HF:TF`` items as (cell-size factor, tolerance factor) pairs of positive numbers."""
+    ladder = []
+    for item in items:
+        parts = item.split(":")
+        try:
+            pair = tuple(float(x) for x in parts)
+        except ValueError:
+            pair = ()
+        if len(pair) != 2 or not all(x > 0 and x < float("inf") for x in pair):
+            raise SceneError(f"--ladder {item}: expected HF:TF, two positive factors such as 2:4")
+        ladder.append(pair)
+    return ladder
 
 
 def _setup_logging(args):
@@ -119,12 +157,9 @@ def main(argv=None) -> int:
         if args.command == "compare":
             from .compare import DEFAULT_LADDER, compare_scene, format_table, plot_work_precision
             from .output import atomic_write_json, atomic_write_text
-            ladder = DEFAULT_LADDER
-            if args.ladder:
-                try:
-                    ladder = [tuple(float(x) for x in item.split(":")) for item in args.ladder]
-                except ValueError:
-                    raise SceneError(f"--ladder {args.ladder}: expected items HF:TF such as 2:4") from None
+            ladder = _ladder(args.ladder) if args.ladder else DEFAULT_LADDER
+            if args.reference not in args.solvers:
+                raise SceneError(f"--reference {args.reference}: not among --solvers {' '.join(args.solvers)}")
             times = tuple(scene.output.snapshot_times) or (scene.time.end,)
             runs, ref, rows = compare_scene(scene, ladder, tuple(args.solvers), args.reference, times)
             table = format_table(rows, times)
@@ -141,21 +176,30 @@ def main(argv=None) -> int:
             from .simulation import RunStopped, run_scene
             outdir = Path(args.output) if args.output else Path(scene.output.directory) / scene.scene.name
             try:
-                summary = run_scene(scene, outdir, restart=args.restart)
+                summary = run_scene(scene, outdir, restart=args.restart, overwrite=args.overwrite)
             except RunStopped as exc:
                 print(f"fipy-rafts: run stopped: {exc}\n  last good state and diagnosis in {outdir}",
                       file=sys.stderr)
                 return 3
+            except Interrupted as exc:
+                print(f"fipy-rafts: interrupted ({exc.name}); the last accepted step is checkpointed, resume "
+                      f"with --restart --output {outdir}", file=sys.stderr)
+                return 128 + exc.signum
             print(f"results in {outdir}")
             for k, v in summary.items():
                 print(f"  {k}: {v:.6g}" if isinstance(v, float) else f"  {k}: {v}")
             return 0
-    except SceneError as exc:
+    except (SceneError, RunFolderError, MeshError) as exc:
         print(f"fipy-rafts: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fipy-rafts: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (`fipy-rafts show-defaults | head`): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     return 1
 
 

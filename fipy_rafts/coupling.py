@@ -20,6 +20,11 @@ the new φ.  The residual is r = H(x) − x.
     ``reused-time-windows``): the interface Jacobian changes little from
     one step to the next, so even the first sweep of a step is a secant
     update.
+
+Every accelerator has ``reset()`` (called at the start of each time step),
+``update(x, hx)``, and ``state()`` / ``set_state()``: the arrays that carry
+over from one time step to the next (empty except for ``anderson-reuse``),
+for checkpoints.
 """
 from __future__ import annotations
 
@@ -36,6 +41,12 @@ class GaussSeidel:
 
     def update(self, x, hx):
         return hx.copy()
+
+    def state(self) -> dict:
+        return {}
+
+    def set_state(self, state):
+        pass
 
 
 class Aitken:
@@ -60,6 +71,13 @@ class Aitken:
                                            self.omega_max))
         self.r_prev = r
         return x + self.omega * r
+
+    def state(self) -> dict:
+        """Nothing carries over: :meth:`reset` starts every step afresh."""
+        return {}
+
+    def set_state(self, state):
+        pass
 
 
 class Anderson:
@@ -101,6 +119,27 @@ class Anderson:
         dH = np.hstack([b[1] for b in blocks])
         gamma, *_ = np.linalg.lstsq(dR, r, rcond=1e-12)
         return hx - dH @ gamma
+
+    def state(self) -> dict:
+        """With reuse: the kept difference columns and the last step's residuals and values
+        (the next :meth:`reset` keeps their differences); empty without reuse."""
+        if self.reuse <= 0:
+            return {}
+        out = {"count": np.int64(len(self.previous))}
+        for i, (dR, dH) in enumerate(self.previous):
+            out[f"dR{i}"], out[f"dH{i}"] = dR.copy(), dH.copy()
+        if self.R:
+            out["R"], out["H"] = np.array(self.R), np.array(self.H)
+        return out
+
+    def set_state(self, state):
+        if self.reuse <= 0:
+            return
+        count = int(state.get("count", 0))
+        self.previous = [(np.array(state[f"dR{i}"], dtype=float), np.array(state[f"dH{i}"], dtype=float))
+                         for i in range(count)]
+        self.R = list(np.array(state["R"], dtype=float)) if "R" in state else []
+        self.H = list(np.array(state["H"], dtype=float)) if "H" in state else []
 
 
 def make_accelerator(name: str):

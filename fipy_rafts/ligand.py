@@ -33,6 +33,8 @@ from typing import Callable
 
 import numpy as np
 
+from .scene import SceneError
+
 __all__ = ["GammaKernel", "StepKernel", "PulseTrainKernel", "NoKernel", "KERNELS", "PATTERNS",
            "LigandSource", "spot_pattern", "spot_centres", "user_pattern", "register_kernel",
            "make_kernel", "make_pattern", "make_ligand"]
@@ -182,8 +184,17 @@ PATTERNS: dict[str, Callable] = {
     "uniform": lambda c, pts, w, R, shape: np.ones(len(pts)),
     "spots": lambda c, pts, w, R, shape: spot_pattern(pts, w, c.spot_count, c.spot_radius, c.background,
                                                      c.seed, R, shape),
-    "file": lambda c, pts, w, R, shape: _normalise(np.load(c.pattern_file), w),
+    "file": lambda c, pts, w, R, shape: _file_pattern(c.pattern_file, w),
 }
+
+
+def _file_pattern(path, weights):
+    """ι from a .npy file of one value per cell (checked at scene load; the count here)."""
+    values = np.load(path, allow_pickle=False)
+    if np.shape(values) != np.shape(weights):
+        raise SceneError(f"ligand.pattern_file: {path} has {np.size(values)} values, the mesh has "
+                         f"{np.size(weights)} cells")
+    return _normalise(values, weights)
 
 
 def user_pattern(values, points, weights):

@@ -23,13 +23,24 @@ import json
 import logging
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MeshSpec", "MembraneMesh", "build_mesh", "geometry_dir", "mesh_from_triangles"]
+__all__ = ["MeshSpec", "MembraneMesh", "build_mesh", "geometry_dir", "mesh_from_triangles", "MeshError",
+           "check_mesh", "MAX_CELLS", "MAX_EDGE_FACTOR", "MAX_AREA_FACTOR"]
+
+#: largest expected cell count (:meth:`MeshSpec.expected_cell_count`) a scene may ask for: gmsh
+#: takes minutes beyond it (1.8 million cells: 150 s) and a run days
+MAX_CELLS = 1_000_000
+#: largest edge of a mesh / largest edge length of its spec (generated meshes: at most 2.3, measured
+#: by runs/check_meshes.py)
+MAX_EDGE_FACTOR = 3.0
+#: largest triangle / equilateral triangle of the spec's largest edge length (measured: at most 3.2)
+MAX_AREA_FACTOR = 9.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,10 +89,27 @@ class MeshSpec:
     def area(self) -> float:
         return np.pi * self.radius ** 2 if self.shape == "disk" else (2 * self.radius) ** 2
 
+    @property
+    def largest_size(self) -> float:
+        """The largest edge length the spec asks for anywhere (bulk or rim)."""
+        return max(self.cell_size, self.rim_size or self.cell_size)
+
     def expected_cell_count(self) -> float:
-        """Area over the area of an equilateral triangle of edge ``cell_size``
-        (uniform meshes only; refinement adds cells)."""
-        return self.area / (np.sqrt(3) / 4 * self.cell_size ** 2)
+        """∫ dA / (√3/4 h(x)²): the domain tiled by equilateral triangles of the local target
+        edge h(x), with the rim grading (h linear in the distance to the rim from ``rim_size``
+        to ``cell_size`` over ``rim_width``) and the refined region (disk only)."""
+        if self.shape == "square" or self.rim_size is None:
+            count = self.area / _triangle_area(self.cell_size)
+        else:
+            r = np.linspace(0.0, self.radius, 2001)
+            d = self.radius - r
+            h = self.rim_size + (self.cell_size - self.rim_size) * np.minimum(d / self.rim_width, 1.0)
+            f = 2 * np.pi * r / _triangle_area(h)
+            count = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(r)))
+        if self.region is not None and self.shape == "disk" and self.region[3] < self.cell_size:
+            count += np.pi * self.region[2] ** 2 * (1 / _triangle_area(self.region[3])
+                                                    - 1 / _triangle_area(self.cell_size))
+        return float(count)
 
     def geo_constants(self) -> dict:
         if self.shape == "square":
@@ -93,6 +121,40 @@ class MeshSpec:
             x, y, r, size = self.region
             consts.update(region_x=x, region_y=y, region_r=r, region_size=size)
         return {k: float(v) for k, v in consts.items()}
+
+
+def _triangle_area(h):
+    """Area of the equilateral triangle of edge ``h``."""
+    return np.sqrt(3) / 4 * np.asarray(h, dtype=float) ** 2
+
+
+class MeshError(ValueError):
+    """gmsh gave a mesh that does not match its spec (see :func:`check_mesh`)."""
+
+
+def check_mesh(vertices, triangles, spec: MeshSpec):
+    """Refuse a mesh whose largest edge exceeds :data:`MAX_EDGE_FACTOR` times the largest size the
+    spec asks for, or whose largest triangle exceeds :data:`MAX_AREA_FACTOR` times the equilateral
+    triangle of that size (gmsh can give up in the interior and leave a few huge triangles).
+
+    Raises
+    ------
+    MeshError
+    """
+    v = np.asarray(vertices, dtype=float)
+    t = np.asarray(triangles)
+    if t.ndim != 2 or t.shape[1] != 3 or len(t) == 0:
+        raise MeshError(f"mesh: gmsh gave no triangles for {spec}")
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    edge = max(float(np.max(np.linalg.norm(q - p, axis=1))) for p, q in ((a, b), (b, c), (c, a)))
+    area = float(np.max(0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1])
+                                     - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))))
+    h = spec.largest_size
+    if edge > MAX_EDGE_FACTOR * h or area > MAX_AREA_FACTOR * _triangle_area(h):
+        raise MeshError(
+            f"mesh: gmsh gave {len(t)} triangles with a largest edge of {edge:.3g} um and a largest triangle "
+            f"of {area:.3g} um^2 for a requested size of {h:g} um (allowed: {MAX_EDGE_FACTOR:g} x the size, "
+            f"{MAX_AREA_FACTOR:g} x its triangle); gmsh could not mesh this spec, choose another mesh.cell_size")
 
 
 def geometry_dir() -> Path:
@@ -242,8 +304,30 @@ def mesh_from_triangles(vertices, triangles) -> MembraneMesh:
     return MembraneMesh(vertices, triangles)
 
 
+def _read_cache(path: Path, spec: MeshSpec):
+    """(vertices, triangles) of a cache file, or None (with a warning) when it is damaged."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            vertices, triangles = np.array(data["vertices"], dtype=float), np.array(data["triangles"])
+        if (vertices.ndim != 2 or vertices.shape[1] != 2 or triangles.ndim != 2 or triangles.shape[1] != 3
+                or triangles.dtype.kind not in "iu" or triangles.min() < 0 or triangles.max() >= len(vertices)
+                or not np.all(np.isfinite(vertices))):
+            raise ValueError("inconsistent arrays")
+        check_mesh(vertices, triangles, spec)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        log.warning("mesh cache %s is damaged (%s); meshing again", path, exc)
+        return None
+    return vertices, triangles
+
+
 def build_mesh(spec: MeshSpec | None = None, *, cache: bool = True, **kwargs) -> MembraneMesh:
     """Mesh the disk (or square) described by ``spec`` (or by keyword arguments).
+
+    Raises
+    ------
+    MeshError
+        The spec expects more than :data:`MAX_CELLS` cells, or gmsh's mesh fails
+        :func:`check_mesh` (such a mesh is never cached; a damaged cache file is meshed again).
 
     Examples
     --------
@@ -261,12 +345,16 @@ def build_mesh(spec: MeshSpec | None = None, *, cache: bool = True, **kwargs) ->
                           "gmsh": gmsh.__version__}, sort_keys=True, default=str)
     key = hashlib.sha256(key_src.encode()).hexdigest()[:16]
     path = _cache_dir() / f"{spec.shape}-{key}.npz"
-    if cache and path.is_file():
-        with np.load(path) as data:
-            vertices, triangles = data["vertices"], data["triangles"]
+    cells = spec.expected_cell_count()
+    if cells > MAX_CELLS:
+        raise MeshError(f"mesh: {spec} gives about {cells:.3g} cells, more than the limit of {MAX_CELLS:,}")
+    cached = _read_cache(path, spec) if cache and path.is_file() else None
+    if cached is not None:
+        vertices, triangles = cached
         log.debug("mesh from cache %s", path)
     else:
         vertices, triangles, _ = _generate(spec, geo_file)
+        check_mesh(vertices, triangles, spec)
         if cache:
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")

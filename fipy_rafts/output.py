@@ -2,14 +2,24 @@
 
 Crash safety
     Every whole file (snapshot, checkpoint, figure, provenance) is written to a
-    temporary file in the same folder, flushed and fsync'ed, then renamed over
-    the target with :func:`os.replace` (atomic on POSIX and Windows within one
-    file system).  A crash or Ctrl-C leaves either the old file or the new one,
-    never a half-written file; the temporary file is removed when the writer
-    raises.  The time series is the one file that grows: each row is a single
-    ``write`` of one complete line to a file opened for appending, so after a
-    crash at most the last line can be incomplete, and :func:`read_timeseries`
-    drops such a line.
+    temporary file in the same folder (mode 0666 minus the umask, like any new
+    file), flushed and fsync'ed, then renamed over the target with
+    :func:`os.replace` (atomic on POSIX and Windows within one file system).  A
+    crash or Ctrl-C leaves either the old file or the new one, never a
+    half-written file; the temporary file is removed when the writer raises.
+    The time series is the one file that grows: each row is a single ``write``
+    of one complete line to a file opened for appending, so after a crash at
+    most the last line can be incomplete, and :func:`read_timeseries` drops
+    such a line.
+
+One run per folder
+    :meth:`RunDirectory.session` holds a folder for one run: a :class:`RunLock`
+    refuses a second process, a folder with an earlier run's results is refused
+    unless that run is resumed or ``overwrite`` clears it, and every refusal
+    (:class:`RunFolderError`) leaves the folder as it was.  Each session's end
+    is recorded in ``provenance.json`` (:data:`SESSION_STATES`); a session
+    still marked "running" when the next one starts was killed, and is
+    recorded as "interrupted".
 
 Restart
     :func:`write_checkpoint` stores the state arrays, JSON metadata, a format
@@ -17,7 +27,8 @@ Restart
     refuses (:class:`CheckpointError`) a checkpoint written for another scene
     and names the keys that differ.  :class:`TimeSeriesWriter` with
     ``restart_time`` drops the rows written after the checkpoint, so a resumed
-    run's CSV equals the uninterrupted run's.
+    run's CSV equals the uninterrupted run's.  :class:`CheckpointSchedule`
+    says when to write one: by simulated time and by wall time.
 
 No pickle anywhere: npz files are read with ``allow_pickle=False``.
 """
@@ -30,9 +41,12 @@ import json
 import logging
 import os
 import platform
+import re
+import secrets
+import socket
 import subprocess
 import sys
-import tempfile
+import time
 import tomllib
 import zipfile
 from pathlib import Path
@@ -40,19 +54,25 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+try:
+    import fcntl
+except ImportError:  # Windows: RunLock falls back to exclusive creation
+    fcntl = None
+
 log = logging.getLogger(__name__)
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
-           "RunDirectory", "package_versions", "git_commit", "TimeSeriesWriter", "read_timeseries",
-           "write_snapshot", "read_snapshot", "scene_hash", "CheckpointError", "Checkpoint",
-           "write_checkpoint", "read_checkpoint", "CHECKPOINT_FORMAT_VERSION", "DEPENDENCIES"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "RunDirectory",
+           "RunLock", "RunFolderError", "SESSION_STATES", "CheckpointSchedule", "package_versions",
+           "git_commit", "TimeSeriesWriter", "read_timeseries", "write_snapshot", "read_snapshot",
+           "scene_hash", "CheckpointError", "Checkpoint", "write_checkpoint", "read_checkpoint",
+           "CHECKPOINT_FORMAT_VERSION", "DEPENDENCIES"]
 
 #: distributions whose versions go into provenance.json
 DEPENDENCIES = ("fipy_rafts", "fipy", "gmsh", "numpy", "scipy", "matplotlib", "pint", "meshio",
                 "scikit-fem")
 
 #: bump when the checkpoint layout changes; older files are refused
-CHECKPOINT_FORMAT_VERSION = 1
+CHECKPOINT_FORMAT_VERSION = 2
 
 
 # ----------------------------------------------------------------- atomic files
@@ -68,6 +88,24 @@ def _fsync_dir(folder: Path):
         pass
     finally:
         os.close(fd)
+
+
+#: names of the atomic writer's temporary files: ``.<name>.<12 hex digits><suffix>``
+TEMPORARY_NAME = re.compile(r"\..+\.[0-9a-f]{12}(\.[A-Za-z0-9]+)?")
+
+
+def _new_temporary(path: Path, suffix: str) -> Path:
+    """Create an empty ``.<name>.<random><suffix>`` next to ``path`` with mode 0666 minus the
+    umask (the mode of any other new file; :func:`tempfile.mkstemp` would make it 0600)."""
+    for _ in range(100):
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}{suffix}"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return tmp
+    raise FileExistsError(f"{path.parent}: no free temporary name for {path.name}")
 
 
 @contextlib.contextmanager
@@ -87,10 +125,7 @@ def atomic_path(path, suffix: str | None = None):
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
-                               suffix=path.suffix if suffix is None else suffix)
-    os.close(fd)
-    tmp = Path(tmp)
+    tmp = _new_temporary(path, path.suffix if suffix is None else suffix)
     try:
         yield tmp
         with open(tmp, "rb+") as fh:
@@ -170,6 +205,90 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
+class RunFolderError(RuntimeError):
+    """A run folder that cannot be used as asked (in use, holds another run's results, not a
+    writable folder, no usable checkpoint); the folder was left as it was."""
+
+
+#: session states recorded in provenance.json
+SESSION_STATES = ("running", "completed", "stopped", "failed", "interrupted")
+
+
+class RunLock:
+    """Exclusive use of a run folder by one process.
+
+    ``<folder>/.lock`` carries an advisory :func:`fcntl.flock` lock and the
+    owner's pid, host and start time (JSON).  The operating system drops the
+    lock when its owner ends in any way, SIGKILL included, so a file left by
+    a killed run never blocks the next one; a second process is refused with
+    :class:`RunFolderError` naming the owner.  The owner removes the file when
+    it releases the lock.  Without :mod:`fcntl` (Windows) the file is created
+    exclusively instead, and a killed run's file must be removed by hand.
+    """
+
+    NAME = ".lock"
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.path = self.folder / self.NAME
+        self._fd = None
+
+    def _owner(self) -> str:
+        try:
+            info = json.loads(self.path.read_text())
+            return f"pid {info['pid']} on {info['host']} since {info['since']}"
+        except (OSError, ValueError, KeyError, TypeError):
+            return "owner unknown"
+
+    def _refuse(self):
+        raise RunFolderError(f"{self.folder}: in use by another run ({self._owner()}); wait for it to "
+                             "end or choose another --output")
+
+    def _open(self) -> int:
+        flags = os.O_RDWR | os.O_CREAT | (0 if fcntl is not None else os.O_EXCL)
+        while True:
+            try:
+                fd = os.open(self.path, flags, 0o666)
+            except FileExistsError:
+                self._refuse()
+            except OSError as exc:
+                raise RunFolderError(f"{self.folder}: cannot write there ({exc.strerror})") from None
+            if fcntl is None:
+                return fd
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                self._refuse()
+            try:   # the previous owner may have removed the file between our open and flock
+                if os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                    return fd
+            except FileNotFoundError:
+                pass
+            os.close(fd)
+
+    def acquire(self) -> "RunLock":
+        fd = self._open()
+        os.ftruncate(fd, 0)
+        os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": _now()}).encode())
+        self._fd = fd
+        return self
+
+    def release(self):
+        if self._fd is None:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
 class RunDirectory:
     """One run's results folder and the names of what goes in it.
 
@@ -181,17 +300,104 @@ class RunDirectory:
         <path>/checkpoint.npz      latest restart state (write_checkpoint)
         <path>/snapshots/          fields at the scene's snapshot times (npz, vtu)
         <path>/figures/            PNG maps and time-series plots
+        <path>/.lock               while a run uses the folder (RunLock)
 
-    On a restart, :meth:`write_provenance` keeps the earlier sessions in
+    Nothing is created until something is written.  :meth:`session` holds the
+    folder for one run (lock, refusal or clearing of earlier results).  On a
+    restart, :meth:`write_provenance` keeps the earlier sessions in
     ``previous_sessions``.
     """
 
     PROVENANCE = "provenance.json"
+    #: files a run writes at the top of its folder
+    RUN_FILES = ("provenance.json", "scene.toml", "timeseries.csv", "checkpoint.npz")
+    #: sub-folders a run writes, with the patterns of the files it puts there
+    RUN_FOLDERS = {"snapshots": ("t*.npz", "t*.vtu"), "figures": ("*.png",)}
 
     def __init__(self, path):
         self.path = Path(path)
-        self.path.mkdir(parents=True, exist_ok=True)
         self._provenance: dict | None = None
+
+    # folder use
+    def results(self) -> list[Path]:
+        """The files of a run present in the folder (empty for a new or foreign folder)."""
+        if not self.path.is_dir():
+            return []
+        found = [self.path / n for n in self.RUN_FILES if (self.path / n).is_file()]
+        for sub, patterns in self.RUN_FOLDERS.items():
+            if (self.path / sub).is_dir():
+                found += sorted(p for pat in patterns for p in (self.path / sub).glob(pat) if p.is_file())
+        return found
+
+    def clear(self):
+        """Delete the run's files (:meth:`results`) and its empty sub-folders; other files stay."""
+        for p in self.results():
+            p.unlink()
+        for sub in self.RUN_FOLDERS:
+            with contextlib.suppress(OSError):
+                (self.path / sub).rmdir()
+
+    def _status(self) -> str:
+        """The last session's status, read while holding the lock (so "running" means it was killed)."""
+        try:
+            status = str(self.read_provenance()["session"]["status"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return "unknown"
+        return "killed while running" if status == "running" else status
+
+    @contextlib.contextmanager
+    def _sweeping_temporaries(self):
+        """Remove the atomic writer's temporary files left in the folder when the block ends (the
+        lock is held: any such file is a leftover of a killed process or of a signal that arrived
+        between creating a temporary file and guarding it)."""
+        try:
+            yield
+        finally:
+            for folder in [self.path] + [self.path / sub for sub in self.RUN_FOLDERS]:
+                if folder.is_dir():
+                    for p in folder.iterdir():
+                        if TEMPORARY_NAME.fullmatch(p.name) and p.is_file():
+                            with contextlib.suppress(OSError):
+                                p.unlink()
+
+    @contextlib.contextmanager
+    def session(self, *, restart: bool = False, overwrite: bool = False):
+        """Hold the folder for one run: create it if needed, take the :class:`RunLock`, then
+
+        - ``restart``: require ``checkpoint.npz``;
+        - otherwise refuse a folder that holds a run's results (:meth:`results`) unless
+          ``overwrite``, which clears them first.
+
+        A folder this session created is removed again when the session ends with it empty
+        (a run that failed before writing anything).  Raises :class:`RunFolderError`.
+        """
+        if restart and overwrite:
+            raise RunFolderError("--restart resumes the run in the folder and --overwrite replaces it: "
+                                 "choose one")
+        if self.path.exists() and not self.path.is_dir():
+            raise RunFolderError(f"{self.path}: exists and is not a folder")
+        created = not self.path.exists()
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunFolderError(f"{self.path}: cannot create the folder ({exc.strerror})") from None
+        try:
+            with RunLock(self.path), self._sweeping_temporaries():
+                if restart and not self.checkpoint_path.is_file():
+                    raise RunFolderError(f"{self.path}: no checkpoint to restart from")
+                found = self.results()
+                if found and not restart:
+                    if not overwrite:
+                        raise RunFolderError(
+                            f"{self.path}: holds the results of an earlier run (status {self._status()}, "
+                            f"{len(found)} files); --restart resumes it, --overwrite replaces it")
+                    log.info("--overwrite: removing %d files of the earlier run in %s", len(found), self.path)
+                    self.clear()
+                yield self
+        finally:
+            if created:
+                with contextlib.suppress(OSError):
+                    self.path.rmdir()
 
     # file names
     @property
@@ -213,13 +419,13 @@ class RunDirectory:
     @property
     def snapshots_dir(self) -> Path:
         d = self.path / "snapshots"
-        d.mkdir(exist_ok=True)
+        d.mkdir(parents=True, exist_ok=True)
         return d
 
     @property
     def figures_dir(self) -> Path:
         d = self.path / "figures"
-        d.mkdir(exist_ok=True)
+        d.mkdir(parents=True, exist_ok=True)
         return d
 
     def snapshot_stem(self, t: float) -> Path:
@@ -257,7 +463,12 @@ class RunDirectory:
             except (OSError, json.JSONDecodeError) as exc:
                 log.warning("could not read earlier provenance (%s); starting a new record", exc)
             else:
-                previous = list(old.get("previous_sessions", [])) + [old.get("session", {})]
+                last = dict(old.get("session", {}))
+                if last.get("status") == "running":
+                    # that process ended without recording it (SIGKILL, power loss)
+                    last.update(status="interrupted", message="the process ended without recording its end "
+                                "(killed, or the machine stopped)")
+                previous = list(old.get("previous_sessions", [])) + [last]
         try:
             scene = tomllib.loads(scene_toml_text)
         except tomllib.TOMLDecodeError as exc:
@@ -297,7 +508,10 @@ class RunDirectory:
 
     def finish(self, wall_time: float, status: str = "completed", message: str = "",
                summary: Mapping | None = None) -> dict:
-        """Record the end of the session: wall time (s), status, message, optional summary."""
+        """Record the end of the session: wall time (s), status (:data:`SESSION_STATES`), message,
+        optional summary."""
+        if status not in SESSION_STATES[1:]:
+            raise ValueError(f"finish: status {status!r} is not one of {', '.join(SESSION_STATES[1:])}")
         record = self._provenance if self._provenance is not None else self.read_provenance()
         session = record["session"]
         session.update(end_time=_now(), wall_time_s=float(wall_time), status=str(status),
@@ -647,10 +861,44 @@ def read_checkpoint(path, scene_toml_text: str | None = None) -> Checkpoint:
             raise CheckpointError(
                 f"{path}: restart refused, the scene differs from the checkpoint's "
                 f"(scene hash {new_hash[:12]} != {stored_hash[:12]})" + (f": {shown}" if shown else "")
-                + ". Restart with the original scene, or start a new run.")
+                + ". Restart with the original scene, or start a new run (--overwrite replaces this one).")
     ck = Checkpoint(state)
     ck.metadata = metadata
     ck.scene_sha256 = stored_hash
     ck.scene_toml = stored_text
     ck.format_version = version
     return ck
+
+
+class CheckpointSchedule:
+    """When to write a checkpoint: every ``interval`` of simulated time and every
+    ``wall_interval`` seconds of wall time, whichever comes first.
+
+    Parameters
+    ----------
+    interval : float
+        Simulated time between checkpoints (s).
+    wall_interval : float
+        Wall time between checkpoints (s), so that a short run (or a slow stretch of a long one)
+        also has a recent checkpoint when it is killed.
+    next_time : float, optional
+        Simulated time of the next checkpoint (default ``interval``; a restart passes the stored one).
+    clock : callable
+        Wall clock (s), :func:`time.monotonic` by default.
+    """
+
+    def __init__(self, interval: float, wall_interval: float, next_time: float | None = None,
+                 clock=time.monotonic):
+        self.interval = float(interval)
+        self.wall_interval = float(wall_interval)
+        self.next_time = self.interval if next_time is None else float(next_time)
+        self._clock = clock
+        self._last_wall = clock()
+
+    def due(self, t: float) -> bool:
+        return t >= self.next_time or self._clock() - self._last_wall >= self.wall_interval
+
+    def written(self, t: float):
+        """A checkpoint at simulated time ``t`` was written: the next one is due at ``t + interval``."""
+        self.next_time = t + self.interval
+        self._last_wall = self._clock()

@@ -16,10 +16,14 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from .mesh import MAX_CELLS, MeshSpec
 from .parameters import PARAMETER_SETS
 from .units import INTERNAL, UnitError, format_quantity, to_internal
 
@@ -56,11 +60,42 @@ def _open_fraction(x):
     return None if 0 < x < 1 else "must lie in (0, 1)"
 
 
+#: largest stress-like parameter accepted (MPa): 1 TPa, stiffer than diamond; larger values
+#: overflow the mechanics and the dispersion relation
+MAX_STRESS = 1e6
+
+
+def _at_most_max_stress(x):
+    return None if x <= MAX_STRESS else f"must be <= {MAX_STRESS:g} MPa (1 TPa)"
+
+
+def _positive_stress(x):
+    return _positive(x) or _at_most_max_stress(x)
+
+
+def _nonneg_stress(x):
+    return _nonneg(x) or _at_most_max_stress(x)
+
+
+def _seed(n):
+    return None if n >= 0 else "must be >= 0"
+
+
+#: a scene name is a plain file name: letters, digits, '.', '_', '-', starting with a letter or digit
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+
+
+def _plain_name(name):
+    return None if NAME_PATTERN.fullmatch(name) else \
+        "must be a plain name (letters, digits, '.', '_', '-', starting with a letter or digit, at most 100)"
+
+
 # ---------------------------------------------------------------- sections
 @dataclasses.dataclass(frozen=True)
 class SceneInfo:
     """[scene]: what the run is."""
-    name: str = _f("unnamed", "str", "short name, used for the results folder")
+    name: str = _f("unnamed", "str", "short name, used for the results folder <output.directory>/<name>",
+                   _plain_name)
     description: str = _f("", "str", "free text")
     model: str = _f("full", "choice", "which physics: full (species + mechanics), species "
                     "(phi = 1 + prescribed), mechanics (given species), well-mixed (0D ODEs)",
@@ -84,9 +119,10 @@ class Physics:
     """[parameters]: physical parameters (MODEL.md §2–§6), internal units µm, s, MPa."""
     set: str = _f("consistent", "choice", "named parameter set for epsilon and gamma (MODEL.md §6)",
                   choices=tuple(PARAMETER_SETS))
-    young_modulus: float = _f(5.0, "stress", "Young's modulus E (G = E/3); paper range 2-13 MPa", _positive)
+    young_modulus: float = _f(5.0, "stress", "Young's modulus E (G = E/3); paper range 2-13 MPa",
+                              _positive_stress)
     outer_pressure: float = _f(0.8, "stress", "outer pressure p_o of the follower traction; 0-1.2 MPa",
-                               _nonneg)
+                               _nonneg_stress)
     mobility_xi: float = _f(70.0, "mobility", "mobility L of GPCR (7e-17 m^2/(Pa s))", _positive)
     mobility_zeta: float = _f(70.0, "mobility", "mobility L of MRP", _positive)
     mobility_law: str = _f("constant", "choice", "constant L, or degenerate L n (1 - n) (option, "
@@ -95,13 +131,13 @@ class Physics:
                                        "(1/(2 eps)) n(1-n)(1-2n); default from the set", _positive)
     gradient_coefficient: float | None = _f(None, "gradient_energy", "gamma of -gamma lap n; default "
                                             "from the set", _positive)
-    coupling_xi: float = _f(5.25, "stress", "w_xi, thickening coupling of GPCR", _nonneg)
-    coupling_zeta: float = _f(2.25, "stress", "w_zeta, thickening coupling of MRP", _nonneg)
+    coupling_xi: float = _f(5.25, "stress", "w_xi, thickening coupling of GPCR", _nonneg_stress)
+    coupling_zeta: float = _f(2.25, "stress", "w_zeta, thickening coupling of MRP", _nonneg_stress)
     coupling_scaling: str = _f("proportional", "choice", "fixed w_i, or w_i * E / coupling_reference_modulus",
                                choices=("fixed", "proportional"))
     coupling_reference_modulus: float = _f(10.0, "stress", "E at which w_i take their table values "
                                            "(10 MPa: rest state stable for E in 2-13 MPa, see stability)",
-                                           _positive)
+                                           _positive_stress)
     binding_rate: float = _f(5.18, "", "k_b of the ligand source alpha = k_b (Q_L/Q) iota g(t)", _nonneg)
     decay_xi: float = _f(1.1e-3, "rate", "delta_xi, GPCR deactivation", _nonneg)
     decay_zeta: float = _f(1e-7, "rate", "delta_zeta, MRP deactivation", _nonneg)
@@ -154,7 +190,7 @@ class LigandConfig:
     spot_count: int = _f(6, "int", "number of Gaussian spots", lambda n: None if n >= 1 else "must be >= 1")
     spot_radius: float = _f(0.8, "length", "Gaussian spot radius", _positive)
     background: float = _f(0.2, "", "background level between spots (before normalisation)", _nonneg)
-    seed: int = _f(1, "int", "seed of the spot positions (same seed, same pattern)")
+    seed: int = _f(1, "int", "seed of the spot positions (same seed, same pattern)", _seed)
     pattern_file: str = _f("", "str", "npy file of iota at cell centres (pattern = 'file')")
 
 
@@ -164,7 +200,7 @@ class InitialConfig:
     xi: float = _f(0.1, "", "initial GPCR fraction xi0", _fraction)
     zeta: float = _f(0.01, "", "initial MRP fraction zeta0", _fraction)
     noise: float = _f(0.0, "", "amplitude of uniform random noise added to xi", _nonneg)
-    noise_seed: int = _f(0, "int", "seed of the noise")
+    noise_seed: int = _f(0, "int", "seed of the noise", _seed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,6 +257,8 @@ class OutputConfig:
     figures: bool = _f(True, "bool", "write PNG figures")
     vtu: bool = _f(True, "bool", "write VTU snapshots (meshio)")
     checkpoint_interval: float = _f(600.0, "time", "simulated time between checkpoints", _positive)
+    checkpoint_wall_interval: float = _f(60.0, "time", "wall time between checkpoints (also within "
+                                         "checkpoint_interval)", _positive)
     log_interval: float = _f(5.0, "", "wall seconds between progress lines", _positive)
 
 
@@ -246,8 +284,7 @@ class Scene:
     output: OutputConfig = dataclasses.field(default_factory=OutputConfig)
     source: str = ""
 
-    def mesh_spec(self):
-        from .mesh import MeshSpec
+    def mesh_spec(self) -> MeshSpec:
         m = self.mesh
         return MeshSpec(shape=m.shape, radius=m.radius, cell_size=m.cell_size, rim_size=m.rim_size,
                         rim_width=m.rim_width)
@@ -407,11 +444,43 @@ def _cross_checks(s: Scene):
         raise SceneError(f"time.dt_max: must be >= time.dt_min = {t.dt_min:g} s, got {t.dt_max:g} s")
     if s.solver.species_min >= s.solver.species_max:
         raise SceneError("solver.species_min: must be below solver.species_max")
-    if s.ligand.pattern == "file" and not s.ligand.pattern_file:
-        raise SceneError("ligand.pattern_file: required when ligand.pattern = 'file'")
+    if s.ligand.pattern == "file":
+        _check_pattern_file(s.ligand.pattern_file)
+    lo, hi = s.solver.species_min, s.solver.species_max
+    ic = s.initial
+    xi_lo, xi_hi = ic.xi - ic.noise, ic.xi + ic.noise
+    if xi_lo < lo or xi_hi > hi:
+        raise SceneError(f"initial.noise: xi0 +- noise spans [{xi_lo:g}, {xi_hi:g}], outside the allowed species "
+                         f"range [solver.species_min, solver.species_max] = [{lo:g}, {hi:g}]")
+    if not lo <= ic.zeta <= hi:
+        raise SceneError(f"initial.zeta: {ic.zeta:g} lies outside the allowed species range [{lo:g}, {hi:g}]")
+    try:
+        cells = s.mesh_spec().expected_cell_count()
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
+    if cells > MAX_CELLS:
+        raise SceneError(f"mesh.cell_size: {s.mesh.cell_size:g} um gives about {cells:.3g} cells, more than the "
+                         f"limit of {MAX_CELLS:,}; choose a larger cell size")
     for x in s.output.snapshot_times:
         if not 0 <= x <= t.end:
             raise SceneError(f"output.snapshot_times: {x:g} s lies outside [0, time.end = {t.end:g} s]")
+
+
+def _check_pattern_file(name: str):
+    """A ``pattern = "file"`` scene needs a readable .npy of finite, non-negative values (one per cell;
+    the count is checked against the mesh when the run starts)."""
+    if not name:
+        raise SceneError("ligand.pattern_file: required when ligand.pattern = 'file'")
+    try:
+        values = np.load(name, allow_pickle=False)
+    except FileNotFoundError:
+        raise SceneError(f"ligand.pattern_file: {name}: no such file") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise SceneError(f"ligand.pattern_file: {name}: not a readable .npy array ({exc})") from None
+    if not isinstance(values, np.ndarray) or values.ndim != 1 or values.dtype.kind not in "iuf":
+        raise SceneError(f"ligand.pattern_file: {name}: expected a 1-D numeric array (one value per cell)")
+    if not np.all(np.isfinite(values)) or np.any(values < 0):
+        raise SceneError(f"ligand.pattern_file: {name}: values must be finite and >= 0")
 
 
 def _parse_override(text: str):
@@ -430,7 +499,10 @@ def _parse_override(text: str):
 
 
 def load_scene(path, overrides=()) -> Scene:
-    """Read a scene TOML file, apply ``overrides`` ("section.key=value"), validate.
+    """Read a scene TOML file (UTF-8), apply ``overrides`` ("section.key=value"), validate.
+
+    A scene that sets nothing at all (an empty file and no overrides) is refused: it would start an
+    hour-long run of every default under the name "unnamed".
 
     Raises
     ------
@@ -441,7 +513,14 @@ def load_scene(path, overrides=()) -> Scene:
     if not path.is_file():
         raise SceneError(f"{path}: no such scene file")
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read the scene file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position {exc.start}); "
+                         "save the scene file as UTF-8") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
     for text in overrides:
@@ -450,6 +529,10 @@ def load_scene(path, overrides=()) -> Scene:
         if not isinstance(data[sec], dict):
             raise SceneError(f"--set {sec}.{k}: [{sec}] is not a table")
         data[sec][k] = value
+    if not data:
+        raise SceneError(f"{path}: the scene file is empty; write at least one section, e.g. [scene] with "
+                         "name = \"mine\" (every other value has a default: `fipy-rafts show-defaults`; "
+                         "examples in runs/)")
     return scene_from_dict(data, source=str(path))
 
 

@@ -12,23 +12,29 @@ from __future__ import annotations
 import logging
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
+from .interrupts import Interrupted, deferred_signals, stop_on_signals
+from .mesh import build_mesh
 from .observables import TIME_SERIES_COLUMNS, TimeSeriesSummary, snapshot_observables
-from .output import (CheckpointError, RunDirectory, TimeSeriesWriter, read_checkpoint, read_timeseries,
-                     write_checkpoint, write_snapshot)
+from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesWriter,
+                     read_checkpoint, read_timeseries, write_checkpoint, write_snapshot)
+from .stability import check_rest_state
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS"]
+__all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS", "RESTART_MAY_CHANGE"]
 
 #: extra time-series columns of spatial runs (solver statistics)
 STEP_COLUMNS = ("sweeps", "mechanics_iterations", "rejected", "error_estimate", "wall_time")
 #: scene keys that may change between a run and its restart
 RESTART_MAY_CHANGE = ("time.end", "output.snapshot_times", "output.figures", "output.vtu",
-                      "output.checkpoint_interval", "output.log_interval", "output.directory")
+                      "output.checkpoint_interval", "output.checkpoint_wall_interval", "output.log_interval",
+                      "output.directory")
+#: metadata every checkpoint carries (besides the state arrays)
+CHECKPOINT_METADATA = ("t", "dt", "dt_prev", "accepted", "rejected", "sweeps_total", "limited_steps",
+                       "next_snapshot", "next_checkpoint")
 
 
 class RunStopped(RuntimeError):
@@ -47,6 +53,19 @@ def _summary(series, scene) -> dict:
 
 
 # ------------------------------------------------------------------ well-mixed
+def _well_mixed_session(scene, run: RunDirectory, wall0: float) -> dict:
+    model = scene.scene.model
+    extra = _run_well_mixed(scene, run)
+    series = read_timeseries(run.timeseries_path)
+    summary = {"model": model, **extra, **_summary(series, scene)}
+    if scene.output.figures:
+        from .plots import plot_timeseries
+        plot_timeseries(run.timeseries_path, run.figures_dir / "timeseries.png", title=scene.scene.name)
+    summary["wall_time_s"] = time.perf_counter() - wall0
+    run.finish(summary["wall_time_s"], "completed", "", summary=summary)
+    return summary
+
+
 def _run_well_mixed(scene, run: RunDirectory) -> dict:
     from .wellmixed import solve_well_mixed
 
@@ -97,6 +116,8 @@ class Simulation:
         self.capture = False
         self.captured = {}
         self.series = []
+        #: (state arrays, metadata) of the last accepted, written step (see ``_capture``)
+        self._committed = None
 
     # ---------------------------------------------------------- initialise
     def initialise(self, restart: bool = False):
@@ -164,11 +185,13 @@ class Simulation:
         self.y_prev = None
         self.snapshot_times = sorted(set(T_ for T_ in sc.output.snapshot_times) | {T.end})
         self.next_snapshot = 0
-        self.next_checkpoint = sc.output.checkpoint_interval
+        self.checkpoints = CheckpointSchedule(sc.output.checkpoint_interval, sc.output.checkpoint_wall_interval,
+                                              next_time=0.0)
         self.scene_text = sc.to_toml()
         columns = TIME_SERIES_COLUMNS + STEP_COLUMNS
         if restart:
             self._restore()
+            self._capture()
             self.writer = TimeSeriesWriter(self.run.timeseries_path, columns, restart_time=self.stepper.t) \
                 if self.run else None
         else:
@@ -179,34 +202,87 @@ class Simulation:
                 self._snapshot()
                 self.next_snapshot += 1
 
-    def _restore(self):
+    # ---------------------------------------------------------- checkpoints
+    def _capture(self):
+        """Keep the state of the last accepted, written step: everything the rest of the run
+        depends on (fields, multistep and accelerator history, step sizes, counters, schedules).
+
+        Called at the end of :meth:`write`, so :meth:`checkpoint` never sees a step in progress:
+        an interrupt anywhere in the next step (or in this one before its row is written)
+        checkpoints this state, and the resumed run repeats the lost step exactly.  Without a run
+        folder there is nothing to checkpoint and nothing is kept.
+        """
+        if self.run is None:
+            return
+        state = {f"species_{k}": np.array(v) for k, v in self.species.state().items()}
+        state.update({f"stepper_{k}": np.array(v) for k, v in self.stepper.get_state().items()})
+        state.update({f"accelerator_{k}": np.array(v) for k, v in self.stepper.accelerator.state().items()})
+        if self.y_prev is not None:
+            state["y_prev"] = np.array(self.y_prev)
+        meta = {"t": self.t, "dt": self.dt, "dt_prev": self.dt_prev, "accepted": self.accepted,
+                "rejected": self.rejected, "sweeps_total": self.sweeps_total,
+                "limited_steps": self.limited_steps, "next_snapshot": self.next_snapshot,
+                "snapshot_times": list(self.snapshot_times), "next_checkpoint": self.checkpoints.next_time}
+        self._committed = (state, meta)
+
+    @property
+    def committed_time(self) -> float:
+        """Time of the state :meth:`checkpoint` writes (the last accepted, written step)."""
+        return self._committed[1]["t"] if self._committed is not None else 0.0
+
+    def checkpoint(self):
+        """Write the last accepted step's state (:meth:`_capture`) to the run's checkpoint."""
+        if self.run is None or self._committed is None:
+            return
+        state, meta = self._committed
+        write_checkpoint(self.run.checkpoint_path, state, scene_toml_text=self.scene_text, metadata=meta,
+                         ignore=RESTART_MAY_CHANGE)
+
+    def _checked_checkpoint(self):
+        """The run folder's checkpoint, refused (:class:`RunFolderError`) unless it was written for
+        this scene and holds finite fields of this mesh's size at a time within the run."""
         try:
             ck = read_checkpoint(self.run.checkpoint_path, self.scene_text)
         except CheckpointError as exc:
-            raise RunStopped(str(exc)) from None
-        state = dict(ck)
-        species_state = {k[8:]: v for k, v in state.items() if k.startswith("species_")}
-        self.species.set_state(species_state)
-        self.stepper.set_state({k[8:]: v for k, v in state.items() if k.startswith("stepper_")})
+            raise RunFolderError(str(exc)) from None
+        path = self.run.checkpoint_path
+        missing = [k for k in CHECKPOINT_METADATA if k not in ck.metadata]
+        missing += [k for k in ("species_xi", "species_zeta", "stepper_t", "stepper_phi") if k not in ck]
+        if missing:
+            raise RunFolderError(f"{path}: incomplete checkpoint (no {', '.join(missing)})")
+        n = self.mesh.n_cells
+        for key in ("species_xi", "species_zeta", "stepper_phi"):
+            if np.shape(ck[key]) != (n,):
+                raise RunFolderError(f"{path}: {key} has shape {np.shape(ck[key])}, the mesh has {n} cells")
+        bad = [k for k, v in ck.items() if not np.all(np.isfinite(v))]
+        if bad:
+            raise RunFolderError(f"{path}: non-finite values in {', '.join(sorted(bad))}")
+        t = float(ck["stepper_t"])
+        if not 0 <= t <= self.scene.time.end:
+            raise RunFolderError(f"{path}: checkpoint at t = {t:g} s lies outside [0, time.end = "
+                                 f"{self.scene.time.end:g} s]")
+        return ck
+
+    def _restore(self):
+        ck = self._checked_checkpoint()
+
+        def part(prefix):
+            return {k[len(prefix):]: v for k, v in ck.items() if k.startswith(prefix)}
+
+        self.species.set_state(part("species_"))
+        self.stepper.set_state(part("stepper_"))
+        self.stepper.accelerator.set_state(part("accelerator_"))
         m = ck.metadata
         self.dt = m["dt"]
         self.dt_prev = m["dt_prev"]
-        self.y_prev = state.get("y_prev")
+        self.y_prev = ck.get("y_prev")
         self.accepted, self.rejected = m["accepted"], m["rejected"]
-        self.next_snapshot = int(np.searchsorted(self.snapshot_times, self.stepper.t, side="right"))
-        self.next_checkpoint = self.stepper.t + self.scene.output.checkpoint_interval
+        self.sweeps_total, self.limited_steps = m["sweeps_total"], m["limited_steps"]
+        same_snapshots = m.get("snapshot_times") == list(self.snapshot_times)
+        self.next_snapshot = m["next_snapshot"] if same_snapshots else \
+            int(np.searchsorted(self.snapshot_times, self.t + 1e-9, side="right"))
+        self.checkpoints.next_time = m["next_checkpoint"]
         log.info("restarted from t = %.6g s (%d steps)", self.stepper.t, self.accepted)
-
-    def checkpoint(self):
-        if self.run is None:
-            return
-        state = {f"species_{k}": np.asarray(v) for k, v in self.species.state().items()}
-        state.update({f"stepper_{k}": np.asarray(v) for k, v in self.stepper.get_state().items()})
-        if self.y_prev is not None:
-            state["y_prev"] = self.y_prev
-        meta = {"dt": self.dt, "dt_prev": self.dt_prev, "accepted": self.accepted, "rejected": self.rejected}
-        write_checkpoint(self.run.checkpoint_path, state, scene_toml_text=self.scene_text, metadata=meta,
-                         ignore=RESTART_MAY_CHANGE)
 
     # ---------------------------------------------------------- step
     @property
@@ -341,9 +417,10 @@ class Simulation:
         if self.next_snapshot < len(self.snapshot_times) and self.t >= self.snapshot_times[self.next_snapshot] - 1e-9:
             self._snapshot()
             self.next_snapshot += 1
-        if self.t >= self.next_checkpoint or self.done:
+        self._capture()
+        if self.checkpoints.due(self.t) or self.done:
             self.checkpoint()
-            self.next_checkpoint = self.t + self.scene.output.checkpoint_interval
+            self.checkpoints.written(self.t)
         now = time.perf_counter()
         if now - self._last_log >= self.scene.output.log_interval or self.done:
             r = self.last_row
@@ -395,35 +472,81 @@ class Simulation:
         return summary
 
 
-def run_scene(scene, outdir, restart: bool = False) -> dict:
-    """Run ``scene`` and write its results into ``outdir``; returns a summary dict."""
-    wall = time.perf_counter()
-    outdir = Path(outdir)
-    if restart and not (outdir / "checkpoint.npz").is_file():
-        raise RunStopped(f"{outdir}: no checkpoint to restart from")
-    run = RunDirectory(outdir)
-    model = scene.scene.model
-    if model == "well-mixed":
-        run.write_provenance(scene.to_toml(), mesh_quality={}, extra={"model": model})
-        extra = _run_well_mixed(scene, run)
-        series = read_timeseries(run.timeseries_path)
-        summary = {"model": model, **extra, **_summary(series, scene)}
-        if scene.output.figures:
-            from .plots import plot_timeseries
-            plot_timeseries(run.timeseries_path, run.figures_dir / "timeseries.png", title=scene.scene.name)
-        summary["wall_time_s"] = time.perf_counter() - wall
-        run.finish(summary["wall_time_s"], "completed", "", summary=summary)
-        return summary
-    sim = Simulation(scene, run)
-    from .mesh import build_mesh
-    sim.mesh = build_mesh(scene.mesh_spec())
-    run.write_provenance(scene.to_toml(), mesh_quality=sim.mesh.quality(),
-                         extra={"model": model, "solver": scene.scene.solver}, restart=restart)
+def _record_end(run, wall0, status, message, save_state=None):
+    """Checkpoint (``save_state``) and record the session's end; a second SIGINT/SIGTERM waits,
+    and a failure here (disk full) is logged, not raised over the original exception."""
+    with deferred_signals():
+        try:
+            if save_state is not None:
+                save_state()
+        except Exception as exc:            # noqa: BLE001 - the original exception is the one to raise
+            log.error("could not write the checkpoint in %s: %s", run.path, exc)
+        try:
+            run.finish(time.perf_counter() - wall0, status, message)
+        except Exception as exc:            # noqa: BLE001
+            log.error("could not record the end of the run in %s: %s", run.path, exc)
+
+
+def _supervised(run, wall0, body, save_state=None, where=lambda: ""):
+    """Run ``body()``; on any way out but success record it in the provenance: SIGINT/SIGTERM
+    "interrupted" (after ``save_state``), any other exception "failed" (RunStopped records
+    "stopped" itself), then re-raise."""
     try:
-        sim.initialise(restart=restart)
-        sim.evolve()
-    except KeyboardInterrupt:
-        sim.checkpoint()
-        run.finish(time.perf_counter() - wall, "interrupted", "Ctrl-C; resume with --restart")
+        return body()
+    except RunStopped:
         raise
-    return sim.finish()
+    except KeyboardInterrupt as exc:
+        name = exc.name if isinstance(exc, Interrupted) else "SIGINT"
+        _record_end(run, wall0, "interrupted", f"{name}{where()}; resume with --restart", save_state)
+        raise
+    except BaseException as exc:
+        _record_end(run, wall0, "failed", f"{type(exc).__name__}: {exc}", save_state)
+        raise
+
+
+def run_scene(scene, outdir, restart: bool = False, overwrite: bool = False) -> dict:
+    """Run ``scene`` and write its results into the folder ``outdir``; returns a summary dict.
+
+    The folder belongs to this run alone while it runs (:meth:`RunDirectory.session`: a second
+    run is refused, and so is a new run into a folder with results unless ``overwrite``, which
+    clears them).  A refused restart (another scene, a damaged checkpoint) changes nothing.
+    SIGINT and SIGTERM stop the run (:mod:`fipy_rafts.interrupts`): the checkpoint of the last
+    accepted step is written, the provenance says "interrupted", and :class:`Interrupted` is
+    raised; ``restart=True`` then continues exactly where the uninterrupted run would be.
+
+    Raises
+    ------
+    SceneError
+        The scene has no usable rest state (:func:`stability.check_rest_state`); nothing is written.
+    RunFolderError
+        The folder cannot be used as asked; it is left as it was.
+    RunStopped
+        The run stopped with a diagnosis (last good state checkpointed).
+    """
+    wall = time.perf_counter()
+    check_rest_state(scene)
+    model = scene.scene.model
+    if model == "well-mixed" and restart:
+        raise RunFolderError(f"{outdir}: a well-mixed run has no checkpoint to resume; run it again")
+    mesh = build_mesh(scene.mesh_spec()) if model != "well-mixed" else None
+    run = RunDirectory(outdir)
+    with stop_on_signals(), run.session(restart=restart, overwrite=overwrite):
+        if model == "well-mixed":
+            run.write_provenance(scene.to_toml(), mesh_quality={}, extra={"model": model})
+            return _supervised(run, wall, lambda: _well_mixed_session(scene, run, wall))
+        sim = Simulation(scene, run, mesh=mesh)
+        try:
+            sim.initialise(restart=restart)
+        except BaseException:
+            if not restart:
+                run.clear()         # a new run that could not start leaves nothing behind
+            raise
+        run.write_provenance(scene.to_toml(), mesh_quality=sim.mesh.quality(),
+                             extra={"model": model, "solver": scene.scene.solver}, restart=restart)
+
+        def body():
+            sim.evolve()
+            return sim.finish()
+
+        return _supervised(run, wall, body, save_state=sim.checkpoint,
+                           where=lambda: f" at t = {sim.committed_time:.6g} s (the last step checkpointed)")

@@ -35,10 +35,12 @@ import numpy as np
 
 from .kinetics import (double_well_curvature, double_well_derivative, remodelling_jacobian,
                        remodelling_jacobian_derivative)
+from .scene import SceneError
 from .viscosity import make_law
 from .wellmixed import homogeneous_stretch
 
-__all__ = ["growth_matrix", "growth_rate", "fastest_mode", "analyze_scene", "format_report",
+__all__ = ["growth_matrix", "growth_rate", "fastest_mode", "analyze_scene", "format_report", "rest_state",
+           "check_rest_state", "MIN_REST_STRETCH",
            "MIN_CELLS_PER_WAVELENGTH", "GrowthRateLimit", "LINEAR_GRADIENT_LIMIT"]
 
 #: cells per fastest wavelength below which the analysis warns
@@ -126,6 +128,38 @@ def fastest_mode(physics, xi, zeta, *, xi0, zeta0, viscosity=0.0, morphotaxis=Tr
     return kstar, float(growth_rate(physics, xi, zeta, [kstar], **kw)[0])
 
 
+#: smallest thickness stretch φ0 of the rest state that ``run`` accepts: below it the outer pressure
+#: alone thins the membrane to under a quarter of its thickness (area stretch J0 > 4) before any
+#: ligand acts (the paper's ranges E = 2-13 MPa, p_o = 0-1.2 MPa give φ0 >= 0.49)
+MIN_REST_STRETCH = 0.25
+
+
+def rest_state(physics) -> dict:
+    """The homogeneous rest equilibrium G (J0 − J0⁻²) = p_o (W = 0, K_r = 1): p_o, J0, φ0 = 1/J0,
+    and ``usable`` (φ0 >= :data:`MIN_REST_STRETCH`)."""
+    G, p_o = physics.shear_modulus, physics.outer_pressure
+    try:
+        J0 = homogeneous_stretch(G, p_o)
+    except (ValueError, np.linalg.LinAlgError):
+        J0 = math.nan
+    phi0 = 1.0 / J0
+    return {"outer_pressure_MPa": p_o, "J0": J0, "phi0": phi0, "usable": bool(phi0 >= MIN_REST_STRETCH),
+            "max_outer_pressure_MPa": G * (1 / MIN_REST_STRETCH - MIN_REST_STRETCH ** 2)}
+
+
+def check_rest_state(scene):
+    """Refuse (:class:`SceneError`) a scene with mechanics whose rest state is not usable
+    (:func:`rest_state`)."""
+    if scene.scene.model == "species":
+        return
+    r = rest_state(scene.parameters)
+    if not r["usable"]:
+        raise SceneError(
+            f"parameters.outer_pressure: p_o = {r['outer_pressure_MPa']:g} MPa thins the rest membrane to "
+            f"phi0 = {r['phi0']:.3g} (area stretch J0 = {r['J0']:.3g}); a run needs phi0 >= {MIN_REST_STRETCH:g}, "
+            f"i.e. p_o <= {r['max_outer_pressure_MPa']:.3g} MPa at E = {scene.parameters.young_modulus:g} MPa")
+
+
 def analyze_scene(scene, xi_values=None, morphotaxis=True) -> dict:
     """Stability of the scene's rest state and of uniform states over a range of ξ.
 
@@ -157,11 +191,22 @@ def analyze_scene(scene, xi_values=None, morphotaxis=True) -> dict:
             "resolved": (lam / h >= MIN_CELLS_PER_WAVELENGTH) if unstable else True,
         }
 
-    rest = state(ic.xi)
-    rest_other = state(ic.xi, morphotaxis=not morphotaxis)
-    scan = [state(x) for x in xi_values]
+    equilibrium = rest_state(P)
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            rest = state(ic.xi)
+            rest_other = state(ic.xi, morphotaxis=not morphotaxis)
+            scan = [state(x) for x in xi_values]
+    except (FloatingPointError, np.linalg.LinAlgError, ValueError) as exc:
+        raise SceneError(f"analyze: the dispersion relation cannot be evaluated for this scene ({exc}); "
+                         f"check the magnitudes of E = {P.young_modulus:g} MPa, p_o = {P.outer_pressure:g} MPa "
+                         f"and the couplings") from None
     relax = eta / (4 * G)
     warnings = []
+    if not equilibrium["usable"]:
+        warnings.append(f"NO USABLE REST STATE: p_o = {P.outer_pressure:g} MPa thins the rest membrane to "
+                        f"phi0 = {equilibrium['phi0']:.3g} (J0 = {equilibrium['J0']:.3g}); `run` refuses "
+                        f"phi0 < {MIN_REST_STRETCH:g} (p_o > {equilibrium['max_outer_pressure_MPa']:.3g} MPa)")
     if not rest["stable"]:
         warnings.append(f"the rest state (xi = {ic.xi:g}) is linearly unstable: patterns grow from t = 0 "
                         f"(growth time {rest['growth_time_s']:.3g} s)")
@@ -177,6 +222,7 @@ def analyze_scene(scene, xi_values=None, morphotaxis=True) -> dict:
         "scene": scene.scene.name,
         "parameter_set": P.set,
         "young_modulus_MPa": P.young_modulus,
+        "rest_equilibrium": equilibrium,
         "couplings_MPa": list(P.couplings),
         "viscosity_MPa_s": eta,
         "cell_size_um": h,
@@ -197,6 +243,9 @@ def format_report(r: dict) -> str:
     out = [f"Stability of scene '{r['scene']}' (parameter set '{r['parameter_set']}', E = "
            f"{r['young_modulus_MPa']:g} MPa, w = {r['couplings_MPa'][0]:.4g}, {r['couplings_MPa'][1]:.4g} MPa, "
            f"eta = {r['viscosity_MPa_s']:.3g} MPa s, cell size {r['cell_size_um']:g} um)"]
+    eq = r["rest_equilibrium"]
+    out.append(f"  outer pressure p_o = {eq['outer_pressure_MPa']:g} MPa: rest thickness stretch phi0 = "
+               f"{eq['phi0']:.4g} (area stretch J0 = {eq['J0']:.4g})" + ("" if eq["usable"] else ": NOT USABLE"))
     rest = r["rest"]
     if rest["stable"]:
         out.append(f"  rest state xi = {rest['xi']:g}: STABLE")
