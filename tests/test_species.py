@@ -311,7 +311,9 @@ def test_time_step_100x_growth_time_stays_bounded(scheme):
         d = sol.diagnostics()
         assert np.isfinite(d["free_energy_total"])
         assert d["free_energy_total"] <= e0 * (1 + 1e-12)
-        assert -0.2 < d["min_xi"] and d["max_xi"] < 1.2
+        # the wells are at 0 and 1; measured extremes over the 8 steps: [-0.0017, 0.9954] (convex-split),
+        # [-0.017, 0.908] (stabilized); an unbounded scheme leaves the wells by far (next test)
+        assert -0.05 < d["min_xi"] and d["max_xi"] < 1.05
 
 
 def test_explicit_well_blows_up_at_large_step():
@@ -407,8 +409,24 @@ def test_pfhub_example_reference_number():
     spec.loader.exec_module(example)
     mesh, ch, rows = example.run(cell_size=10.0, dt=1.0, steps=20)
     assert mesh.n_cells == 942
-    assert rows[0][1] == pytest.approx(319.04005845, rel=1e-9)   # PFHub BM1: F(0) ≈ 319
-    assert rows[-1][1] == pytest.approx(245.22617908, rel=1e-6)
+    # F(0) against the integral of the initial condition (midpoint rule on a 2000^2 grid, 319.0432753;
+    # with the exact gradient 319.0432756): the cell-centred discretisation on 942 cells is 1.0e-5 below it
+    assert rows[0][1] == pytest.approx(_pfhub_initial_energy(example.initial_condition), rel=2e-5)
+    # regression value (this code's own output, no independent reference): F after 20 steps of dt = 1
+    assert rows[-1][1] == pytest.approx(245.22617908, rel=1e-9)
+
+
+def _pfhub_initial_energy(initial_condition, n=2000, side=200.0):
+    """∫ ρ (c − 0.3)² (0.7 − c)² + κ/2 |∇c|² over the square, ∇c by central differences of the
+    initial condition (step 1e-4 side)."""
+    h = side / n
+    x = (np.arange(n) + 0.5) * h - side / 2
+    X, Y = (a.ravel() for a in np.meshgrid(x, x, indexing="ij"))
+    c = initial_condition(np.stack([X, Y], axis=1))
+    d = 1e-4 * side
+    cx = (initial_condition(np.stack([X + d, Y], axis=1)) - initial_condition(np.stack([X - d, Y], axis=1))) / (2 * d)
+    cy = (initial_condition(np.stack([X, Y + d], axis=1)) - initial_condition(np.stack([X, Y - d], axis=1))) / (2 * d)
+    return float(np.sum(5.0 * (c - 0.3) ** 2 * (0.7 - c) ** 2 + 0.5 * 2.0 * (cx ** 2 + cy ** 2)) * h * h)
 
 
 def test_from_scene_uses_initial_state_and_noise():

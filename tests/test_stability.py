@@ -1,9 +1,35 @@
 """Dispersion relation against hand-computed eigenvalues; literal flagged, consistent rest state."""
 import numpy as np
 import pytest
+from scipy.optimize import brentq, minimize_scalar
 
 from fipy_rafts.scene import scene_from_dict
 from fipy_rafts.stability import analyze_scene, growth_rate
+
+
+def hand_growth_rate(k, *, xi, zeta=0.01, E=5.0, p_o=0.8, eta=1e-4, morphotaxis=True):
+    """The fastest growth rate at wavenumber k, written out for the default parameters (w = 5.25, 2.25 MPa,
+    eps = 0.05 /MPa, gamma = 0.1 MPa um^2, L = 70, rho_P/rho_L = 1.35, reference fractions 0.1, 0.01):
+    s = lambda_max(M(s, k)) with G -> G + eta s, solved by brentq; the thinning by p_o enters mu0."""
+    G, w, n, r1 = E / 3, np.array([5.25, 2.25]), np.array([xi, zeta]), 0.35
+    J = max(r.real for r in np.roots([G, -p_o, 0.0, -G]) if abs(r.imag) < 1e-12 and r.real > 0)
+    mu0 = n * (1 - n) * (1 - 2 * n) / 0.1 - w * (1 / J - 1)
+    kr = (1 + r1 * 0.11) / (1 + r1 * (xi + zeta))
+    dkr = -r1 * (1 + r1 * 0.11) / (1 + r1 * (xi + zeta)) ** 2 if morphotaxis else 0.0
+
+    def lam(s):
+        A = np.diag((1 - 6 * n + 6 * n ** 2) / 0.1) - np.outer(w, w) / (4 * (G + eta * s))
+        return np.max(np.linalg.eigvals(-k ** 2 * 70.0 * (kr * (A + 0.1 * k ** 2 * np.eye(2))
+                                                             + mu0[:, None] * dkr)).real)
+
+    return lam(0.0) if lam(0.0) <= 0 else brentq(lambda s: lam(s) - s, 1e-12, lam(0.0), xtol=1e-14, rtol=1e-14)
+
+
+def hand_fastest(k_range, **kw):
+    """(k*, s*) maximising :func:`hand_growth_rate` over ``k_range`` (bounded scalar search)."""
+    res = minimize_scalar(lambda k: -hand_growth_rate(k, **kw), bounds=k_range, method="bounded",
+                          options={"xatol": 1e-12})
+    return res.x, -res.fun
 
 
 def hand_matrix(E, w, eps, gam, L, n, k, kr=1.0):
@@ -64,7 +90,10 @@ def test_consistent_rest_state_stable_by_model_relation_and_literal_flagged():
                          xi_values=[0.1, 0.5], morphotaxis=False)
     assert cons["rest"]["stable"]
     assert not cons["scan"][1]["stable"]
-    assert 0.8 < cons["scan"][1]["fastest_wavelength_um"] < 1.3  # MODEL.md §6: ~1 um
+    # xi = 0.5 inside the spinodal: the wavelength of the self-consistent viscous relation written out here
+    # (1.0101 um; without viscosity the closed form 2 pi (2 gamma / -a_min)^(1/2) gives 0.92 um)
+    k_star, _ = hand_fastest((0.5, 20.0), xi=0.5, morphotaxis=False)
+    assert cons["scan"][1]["fastest_wavelength_um"] == pytest.approx(2 * np.pi / k_star, rel=1e-6)
     lit = analyze_scene(scene_from_dict({"parameters": {"set": "literal"}}), xi_values=[0.1])
     assert not lit["rest"]["stable"]
     assert not lit["rest"]["resolved"]
@@ -75,10 +104,12 @@ def test_consistent_rest_state_stable_by_model_relation_and_literal_flagged():
 def test_full_relation_rest_state_finding():
     # With the grad K_r flux and the outer pressure's thinning in mu0, the paper's table
     # (couplings at E = 5 MPa) makes the rest state long-wave unstable; weaker coupling
-    # (table values at E = 7 MPa) restores stability. Stored reference numbers.
+    # (table values at E = 7 MPa) restores stability. The growth rate against the relation written out here.
     base = analyze_scene(scene_from_dict({"parameters": {"coupling_reference_modulus": "5 MPa"}}), xi_values=[0.1])
     assert not base["rest"]["stable"]
-    assert base["rest"]["growth_rate_per_s"] == pytest.approx(49.51, rel=2e-3)
+    k_star, s_star = hand_fastest((0.01, 10.0), xi=0.1)           # 49.5106 /s at k = 1.6308 /um
+    assert base["rest"]["growth_rate_per_s"] == pytest.approx(s_star, rel=1e-9)
+    assert base["rest"]["fastest_wavenumber_per_um"] == pytest.approx(k_star, rel=1e-6)
     weak = analyze_scene(scene_from_dict({"parameters": {"coupling_reference_modulus": "7 MPa"}}), xi_values=[0.1])
     assert weak["rest"]["stable"]
     # the default reference modulus (10 MPa) keeps the rest state stable over the paper's E range

@@ -2,11 +2,12 @@
 import numpy as np
 import pytest
 
+from fipy_rafts.kinetics import remodelling_jacobian
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.output import RunDirectory
 from fipy_rafts.scene import scene_from_dict
 from fipy_rafts.simulation import RunStopped, Simulation, run_scene
-from fipy_rafts.wellmixed import solve_well_mixed
+from fipy_rafts.wellmixed import homogeneous_stretch, solve_well_mixed
 
 
 def small_scene(**sections):
@@ -118,26 +119,43 @@ def test_species_only_scene_has_no_mechanics():
     assert np.all(sim.fields()["phi"] == 1.0)
 
 
-@pytest.mark.parametrize("overrides", [
-    {"viscosity": {"law": "newtonian", "eta0": "1e9 Pa*s"}},
-    {"parameters": {"young_modulus": "2 MPa"}},
-    {"parameters": {"young_modulus": "13 MPa"}},
-    {"parameters": {"outer_pressure": "1.2 MPa"}},
-    {"time": {"dt_initial": "100 s", "end": "150 s"}},  # before the spinodal entry (~198 s)
+@pytest.mark.parametrize("overrides, mechanics", [
+    ({"viscosity": {"law": "newtonian", "eta0": "1e9 Pa*s"}}, "creep"),
+    ({"parameters": {"young_modulus": "2 MPa"}}, "balance"),
+    ({"parameters": {"young_modulus": "13 MPa"}}, "balance"),
+    ({"parameters": {"outer_pressure": "1.2 MPa"}}, "balance"),
+    ({"time": {"dt_initial": "100 s", "end": "150 s"}}, "balance"),  # before the spinodal entry (~198 s)
 ])
-def test_hard_cases_run_or_stop_with_diagnosis(overrides):
+def test_hard_cases_complete_with_the_right_mechanics(overrides, mechanics):
+    """Each case runs to time.end (a RunStopped fails the test with its diagnosis), and its membrane is right.
+
+    "balance": eta = 100 Pa s relaxes in eta/(4G) ~ 1e-5 s, so every cell is in the homogeneous balance
+    G (J0 - J0^-2) + W/J0 = p_o/K_r at its own xi, zeta (measured: within 1e-6). "creep": eta = 1e9 Pa s
+    creeps for minutes; the mean phi follows the well-mixed Kelvin-Voigt ODE (solve_ivp; measured 2.2e-4,
+    the mean xi of the spots run and backward-Euler steps differ from the ODE's).
+    """
     sections = {"time": {"end": "60 s"}}
     for k, v in overrides.items():
         sections.setdefault(k, {}).update(v)
-    sim = Simulation(small_scene(**sections), None)
+    scene = small_scene(**sections)
+    sim = Simulation(scene, None)
     sim.initialise()
-    try:
-        sim.evolve()
-    except RunStopped as exc:
-        assert str(exc)
-        return
+    sim.evolve()
+    assert sim.t == scene.time.end
     f = sim.fields()
     assert all(np.all(np.isfinite(f[k])) for k in ("xi", "zeta", "phi"))
+    P, ic = scene.parameters, scene.initial
+    if mechanics == "balance":
+        w_xi, w_zeta = P.couplings
+        W = w_xi * (f["xi"] - ic.xi) + w_zeta * (f["zeta"] - ic.zeta)
+        Kr = remodelling_jacobian(f["xi"], f["zeta"], P.density_ratio, ic.xi, ic.zeta)
+        phi = [1 / homogeneous_stretch(P.shear_modulus, P.outer_pressure, w, k) for w, k in zip(W, Kr)]
+        np.testing.assert_allclose(f["phi"], phi, atol=1e-5)
+    else:
+        ode = solve_well_mixed(scene.replace(scene={"model": "well-mixed"}), t_eval=[0.0, scene.time.end])
+        assert ode.viscous
+        mean_phi = sim.mesh.cell_areas @ f["phi"] / sim.mesh.area
+        assert abs(mean_phi - ode.phi[-1]) < 5e-4 and 1 - mean_phi > 0.01     # it has crept by 1.5 %
 
 
 def test_literal_set_stops_or_runs_without_nan():

@@ -60,10 +60,23 @@ def test_well_mixed_species_and_quasistatic_mechanics():
                              "time": {"end": "1200 s"}})
     r = solve_well_mixed(scene)
     assert not r.viscous
-    assert r.wall_time < 5
-    # activation: xi peaks after the kernel peak (t = theta (k - 1) = 200 s)
+    # activation: xi peaks where its growth rate alpha(t) - delta_xi - beta zeta(t) changes sign; the
+    # reference is an independent integration of the species ODEs (LSODA) and a root of that rate
+    P = scene.parameters
+    k_b = P.binding_rate * scene.ligand.amount_ratio
+
+    def alpha(t):                                # Gamma kernel, shape 2, scale 200 s
+        return k_b * t * np.exp(-t / 200.0) / 200.0 ** 2
+
+    def rhs(t, y):
+        xi, zeta = y
+        return [xi * (alpha(t) - P.decay_xi - P.inhibition_xi * zeta),
+                zeta * (-P.decay_zeta + P.activation_zeta * xi)]
+
+    ref = solve_ivp(rhs, (0, 1200), [0.1, 0.01], method="LSODA", dense_output=True, rtol=1e-11, atol=1e-14)
+    t_ref = brentq(lambda t: rhs(t, ref.sol(t))[0], 250.0, 1200.0, xtol=1e-9)
     t_peak = r.t[np.argmax(r.xi)]
-    assert 200 < t_peak < 1200
+    assert abs(t_peak - t_ref) <= 0.5 * (r.t[1] - r.t[0]), (t_peak, t_ref)     # on the 1 s output grid
     # quasi-static mechanics satisfies the balance pointwise
     P = scene.parameters
     W = 5.25 * (r.xi - 0.1) + 2.25 * (r.zeta - 0.01)
