@@ -1,10 +1,10 @@
-# fipy_rafts: `make run` (default scene) and `make test` each set up .venv first.
+# fipy_rafts: `make run` (default scene), `make test` and `make test-slow` each set up .venv first.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 SCENE ?= reference
 
-.PHONY: run test setup clean
+.PHONY: run test test-slow setup clean
 
 $(BIN)/.installed: setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,9 @@ run: $(BIN)/.installed
 
 test: $(BIN)/.installed
 	MPLBACKEND=Agg OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
+
+test-slow: $(BIN)/.installed
+	MPLBACKEND=Agg OMP_NUM_THREADS=1 $(BIN)/python -m pytest -m slow -n 2
 
 clean:
 	rm -rf $(VENV) results
