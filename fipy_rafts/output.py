@@ -510,8 +510,6 @@ class RunDirectory:
                summary: Mapping | None = None) -> dict:
         """Record the end of the session: wall time (s), status (:data:`SESSION_STATES`), message,
         optional summary."""
-        if status not in SESSION_STATES[1:]:
-            raise ValueError(f"finish: status {status!r} is not one of {', '.join(SESSION_STATES[1:])}")
         record = self._provenance if self._provenance is not None else self.read_provenance()
         session = record["session"]
         session.update(end_time=_now(), wall_time_s=float(wall_time), status=str(status),

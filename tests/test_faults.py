@@ -139,7 +139,7 @@ def test_a_lock_left_by_a_killed_run_does_not_block(tmp_path):
 
 def test_a_second_process_into_a_running_folder_is_refused(tmp_path):
     """Two processes into one folder: the second exits 2 naming the first, whose rows are intact."""
-    scene = write_scene(tmp_path, TINY.replace('end = "2 s"', 'end = "1000 s"'))
+    scene = write_scene(tmp_path, TINY.replace('end = "2 s"', 'end = "1000 s"') + '[ligand]\nkernel = "none"\n')
     folder = tmp_path / "run"
     env = dict(os.environ, OMP_NUM_THREADS="1", MPLBACKEND="Agg")
     cmd = [sys.executable, "-m", "fipy_rafts", "-q", "run", str(scene), "--output", str(folder)]

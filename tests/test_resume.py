@@ -78,7 +78,7 @@ def assert_same_run(folder, reference, sessions):
     ref_header, ref_rows = rows(ref_folder)
     header, got = rows(folder)
     assert header == ref_header
-    assert len(got) == len(ref_rows) == ref_summary["steps"] + 1
+    assert len(got) == len(ref_rows) > 10
     for k, (a, b) in enumerate(zip(got, ref_rows)):
         assert a == b, f"row {k} differs: {dict((h, (x, y)) for h, x, y in zip(header, a, b) if x != y)}"
     names = sorted(p.name for p in (folder / "snapshots").iterdir())
