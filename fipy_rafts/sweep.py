@@ -52,7 +52,7 @@ import time
 import traceback
 from pathlib import Path
 
-from .output import RunDirectory, atomic_write_text
+from .output import RunDirectory, RunFolderError, atomic_write_text
 from .plots import plot_study
 from .simulation import RunStopped, run_scene
 from .study import Study, StudyRun, default_output
@@ -114,10 +114,15 @@ def execute_run(scene, folder, restart: bool = False) -> dict:
     environment["pid"] = os.getpid()
     t0 = time.perf_counter()
     try:
-        summary = run_scene(scene, folder, restart=restart)
+        # a run not resumed starts afresh: its folder's earlier results (stopped, failed, another scene) go
+        summary = run_scene(scene, folder, restart=restart, overwrite=not restart)
     except RunStopped as exc:
         return {"status": "stopped", "wall_time_s": time.perf_counter() - t0, "summary": {},
                 "diagnosis": str(exc), "environment": environment}
+    except RunFolderError as exc:   # e.g. in use by another process: its folder is not ours to write
+        log.error("run %s refused: %s", folder.name, exc)
+        return {"status": "failed", "wall_time_s": time.perf_counter() - t0, "summary": {},
+                "diagnosis": f"RunFolderError: {exc}", "environment": environment}
     except Exception as exc:  # any failure of one run is recorded, the sweep goes on
         wall = time.perf_counter() - t0
         diagnosis = f"{type(exc).__name__}: {exc}"

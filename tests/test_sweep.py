@@ -85,7 +85,7 @@ def test_second_sweep_runs_nothing_and_reruns_unfinished_runs(tmp_path, monkeypa
     assert first.count("completed") == 2
     before = _rows(out / "summary.csv")
 
-    def must_not_run(scene, folder, restart=False):
+    def must_not_run(scene, folder, restart=False, overwrite=False):
         raise AssertionError(f"ran {folder}")
 
     monkeypatch.setattr(sweep, "run_scene", must_not_run)
@@ -120,7 +120,7 @@ def test_interrupted_spatial_run_restarts_from_its_checkpoint(tmp_path, monkeypa
         run.checkpoint_path.write_bytes(b"")
     calls = {}
 
-    def spy(scene, folder, restart=False):
+    def spy(scene, folder, restart=False, overwrite=False):
         calls[scene.parameters.young_modulus] = restart
         return {"max_phi": 1.0, "wall_time_s": 0.0}
 
@@ -154,10 +154,10 @@ def test_failed_run_is_recorded_and_does_not_stop_the_others(tmp_path, capsys):
 def test_stopped_run_is_recorded_with_its_diagnosis(tmp_path, monkeypatch):
     path = _write_study(tmp_path, "[grid]\nparameters.young_modulus = ['2 MPa', '5 MPa', '8 MPa']\n")
 
-    def stop_at_5(scene, folder, restart=False):
+    def stop_at_5(scene, folder, restart=False, overwrite=False):
         if scene.parameters.young_modulus == 5.0:
             raise RunStopped("xi left the allowed range at t = 12 s")
-        return run_scene(scene, folder, restart)
+        return run_scene(scene, folder, restart, overwrite)
 
     monkeypatch.setattr(sweep, "run_scene", stop_at_5)
     result = run_study(load_study(path), tmp_path / "sweep", workers=0, figure=False)
