@@ -303,6 +303,7 @@ def test_mesh_expecting_too_many_cells_is_refused_before_meshing(tmp_path, capsy
 
 
 def test_a_mesh_that_does_not_match_its_spec_is_an_error_and_is_not_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("FIPY_RAFTS_CACHE", str(tmp_path / "cache"))      # not the cache other tests share
     coarse = build_mesh(MeshSpec(cell_size=2.0), cache=False)
 
     def gmsh_gave_up(spec, geo_file):             # a few huge triangles for a fine spec
@@ -311,8 +312,7 @@ def test_a_mesh_that_does_not_match_its_spec_is_an_error_and_is_not_cached(tmp_p
     monkeypatch.setattr(mesh_module, "_generate", gmsh_gave_up)
     with pytest.raises(MeshError, match=r"largest edge of .* for a requested size of 0\.5 um"):
         build_mesh(MeshSpec(cell_size=0.5, radius=4.9))
-    assert not list(mesh_module._cache_dir().glob("disk-*.npz")) or all(
-        len(np.load(p)["triangles"]) != coarse.n_cells for p in mesh_module._cache_dir().glob("disk-*.npz"))
+    assert not list((tmp_path / "cache").glob("*.npz"))
 
 
 def test_a_damaged_mesh_cache_file_is_rebuilt(tmp_path, monkeypatch):

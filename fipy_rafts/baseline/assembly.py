@@ -18,7 +18,7 @@ the rim (facet) terms, and the bulk's blockwise Jacobian
 (:mod:`fipy_rafts.baseline.jacobian`) is tested against it.  Bulk and rim use
 skfem's :class:`~skfem.Basis` and :class:`~skfem.FacetBasis` (the facet basis
 carries the adjacent triangle's full gradient, which the follower traction
-needs for det F0).  The geometric factor of ``K`` (:func:`test_trial_products`)
+needs for det F0).  The geometric factor of ``K`` (:func:`basis_products`)
 is fixed for a mesh; :func:`patch_gradient_weights` gives second-order
 recovered gradients (the rim's det F0, the cell φ).
 
@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["QuadratureData", "element_data", "facet_data", "linearize", "element_residuals", "element_matrices",
-           "test_trial_products",
+           "basis_products",
            "patch_gradient_weights", "recovered_rim_gradient", "SparsePattern", "dof_map"]
 
 COMPLEX_STEP = 1e-30
@@ -148,7 +148,7 @@ def element_residuals(T, dx, Res):
     return np.einsum("eqam,eq,eqim->eai", T, dx, Res, optimize=True)
 
 
-def test_trial_products(T, dx, T_trial=None):
+def basis_products(T, dx, T_trial=None):
     """C[e, a·b, q·m·l] = dx T[e,q,a,m] T'[e,q,b,l] (T' = ``T_trial`` or T): the geometric factor of
     :func:`element_matrices`, fixed for a mesh (solvers keep it)."""
     T_trial = T if T_trial is None else T_trial
@@ -159,12 +159,12 @@ def test_trial_products(T, dx, T_trial=None):
 
 def element_matrices(T, dx, M, T_trial=None, products=None):
     """K[e, a, i, b, j] = Σ_q dx T[e,q,a,m] M[e,q,m,l,i,j] T'[e,q,b,l], as one batched matmul
-    (T' = ``T_trial`` or T; ``products`` the precomputed :func:`test_trial_products`)."""
+    (T' = ``T_trial`` or T; ``products`` the precomputed :func:`basis_products`)."""
     T_trial = T if T_trial is None else T_trial
     n, q, na = T.shape[:3]
     nb = T_trial.shape[2]
     nf = M.shape[-1]
-    C = test_trial_products(T, dx, T_trial) if products is None else products
+    C = basis_products(T, dx, T_trial) if products is None else products
     K = np.matmul(C, M.reshape(n, q * 9, nf * nf)).reshape(n, na, nb, nf, nf)
     return K.transpose(0, 1, 3, 2, 4)
 

@@ -85,7 +85,7 @@ from ..ligand import make_ligand
 from ..species import initial_cell_xi
 from ..stepper import TIME_SCHEMES, StepController, StepFailure
 from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
-                       linearize, patch_gradient_weights, recovered_rim_gradient, test_trial_products)
+                       linearize, patch_gradient_weights, recovered_rim_gradient, basis_products)
 from .jacobian import bulk_jacobian, integrated_stress
 from .linear import LinearSolver, LinearSolverOptions
 from .pointwise import (MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U2, XI, ZETA, PointParameters, bulk_residual,
@@ -171,7 +171,7 @@ class MonolithicSolver:
     >>> solver = MonolithicSolver(build_mesh(scene.mesh_spec(), cache=False), scene)
     >>> info = solver.step(1.0)
     >>> info.converged, info.iterations <= 10, sorted(solver.cell_fields())[:4]
-    (True, True, ['J0', 'Kr', 'area', 'eta'])
+    (True, True, ['J0', 'J0_element', 'Kr', 'area'])
     """
 
     def __init__(self, mesh, scene, *, linear_solver=None, time_scheme=None, quadrature_order=4,
@@ -440,7 +440,7 @@ class MonolithicSolver:
                 Res, D = bulk_jacobian(Z, a0, h, alpha[sl], prm, body, mechanics_only=self.mechanics_only,
                                        uniform_gradient=True)
                 if self._products[k] is None:
-                    self._products[k] = test_trial_products(T, e.dx[sl])
+                    self._products[k] = basis_products(T, e.dx[sl])
                 M = np.transpose(D, (4, 5, 1, 3, 0, 2))        # (n, q, m, l, i, j): D's own layout
                 blocks.append(element_matrices(T, e.dx[sl], M, products=self._products[k]))
             else:
