@@ -8,16 +8,19 @@ bdf2 reference run of the same mesh:
     square 200², ρ = 5, κ = 2, M = 5) at cell size 2.8 to t = 1000: F(100) and F(1000) and their
     relative errors, steps, wall and CPU time.
 ``reference``
-    The reference scene (runs/reference.toml, 2946 cells) from 0 to 600 s, through the raft burst:
-    the activation time (peak of mean ξ), max φ, and the rms difference of φ_Lo(t) from the
-    reference on a 1 s grid; steps, wall and CPU time.
+    The reference scene (runs/reference.toml, its mesh) from 0 to 600 s, through the raft burst:
+    before the burst, the burst time (max ξ first above 0.6) and mean ξ at 150 s; after it, the
+    activation time (peak of mean ξ), max φ, and the rms difference of φ_Lo(t) from the reference
+    on a 1 s grid; steps, wall and CPU time.
 
 Each run's numbers are cached as JSON in ``results/bench_time_order/`` (delete a file to rerun it);
-``--ladder`` chooses tolerance factors.  Cost: ``ch`` about an hour, ``reference`` several hours
-(the tight references dominate).
+``--ladder`` chooses tolerance factors of the scene's 1e-2.  Cost (one core): ``ch`` about 40 min
+CPU, ``reference`` about 15 min (the tight references dominate).
 
     OMP_NUM_THREADS=1 python runs/bench_time_order.py ch
     OMP_NUM_THREADS=1 python runs/bench_time_order.py reference [--end 600]
+    OMP_NUM_THREADS=1 python runs/bench_time_order.py reference --end 150 --set time.dt_max=150 \
+        --ladder 1 0.1 0.01 0.001 --reference-tolerance 1e-6      # before the burst, steps free
 """
 from __future__ import annotations
 
@@ -63,10 +66,11 @@ def ch_run(scheme, tolerance, cell_size, end):
 
 
 def bench_ch(args):
-    ref_tol = 1e-6
-    ref = cached(f"ch_{args.cell_size:g}_ref_bdf2_{ref_tol:g}", lambda: ch_run("bdf2", ref_tol, args.cell_size, 1000.0))
+    ref_tol = 3e-7
+    ref = cached(f"ch_{args.cell_size:g}_bdf2_{ref_tol:g}", lambda: ch_run("bdf2", ref_tol, args.cell_size, 1000.0))
     rows = []
-    for scheme, ladder in (("bdf1", [1e-3, 3e-4, 1e-4, 3e-5, 1e-5]), ("bdf2", [1e-3, 3e-4, 1e-4, 3e-5])):
+    for scheme, ladder in (("bdf1", [1e-3, 3e-4, 1e-4, 3e-5, 1e-5]),
+                           ("bdf2", [1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1.5e-6, 1e-6])):
         for tol in ladder:
             r = cached(f"ch_{args.cell_size:g}_{scheme}_{tol:g}", lambda: ch_run(scheme, tol, args.cell_size, 1000.0))
             rows.append(r)
@@ -77,7 +81,7 @@ def bench_ch(args):
     for r in rows:
         e100 = abs(r["F"]["100"] / ref["F"]["100"] - 1)
         e1000 = abs(r["F"]["1000"] / ref["F"]["1000"] - 1)
-        print(f"{r['scheme']:6s} {r['tolerance']:8.0e} {r['steps']:6d} {r['rejected']:4d} {r['wall']:8.1f} "
+        print(f"{r['scheme']:6s} {r['tolerance']:8.1e} {r['steps']:6d} {r['rejected']:4d} {r['wall']:8.1f} "
               f"{r['cpu']:8.1f} {r['F']['100']:11.5f} {e100:9.2e} {r['F']['1000']:11.5f} {e1000:9.2e}")
 
 
@@ -106,27 +110,46 @@ def scene_run(scheme, tolerance, end, extra):
 def bench_reference(args):
     ref_tol = args.reference_tolerance
     end = args.end
-    ref = cached(f"ref_{end:g}_bdf2_{ref_tol:g}", lambda: scene_run("bdf2", ref_tol, end, args.set))
+    tag = "".join(f"_{x}" for x in args.set).replace("'", "").replace("=", "-").replace(" ", "")
+    ref = cached(f"ref_{end:g}{tag}_bdf2_{ref_tol:g}", lambda: scene_run("bdf2", ref_tol, end, args.set))
     grid = np.arange(0.0, end + 1e-9, 1.0)
 
     def lo_on_grid(r):
         return np.interp(grid, r["series"]["t"], r["series"]["phi_Lo"])
 
+    def burst(r):
+        """The burst time: the first time max ξ exceeds 0.6 (linear interpolation)."""
+        t, x = np.asarray(r["series"]["t"]), np.asarray(r["series"]["xi_max"])
+        if not np.any(x > 0.6):
+            return float("nan")
+        k = int(np.argmax(x > 0.6))
+        return float(t[k - 1] + (0.6 - x[k - 1]) * (t[k] - t[k - 1]) / (x[k] - x[k - 1]))
+
+    def mean_xi(r, time):
+        return float(np.interp(time, r["series"]["t"], r["series"]["xi_mean"]))
+
     lo_ref = lo_on_grid(ref)
+    before = min(150.0, end)
     print(f"# reference scene 0-{end:g} s, {ref['cells']} cells; reference: bdf2 at tolerance {ref_tol:g} "
-          f"({ref['steps']} steps, activation {ref['activation_time']:.2f} s, max phi {ref['max_phi']:.4f}, "
-          f"peak phi_Lo {lo_ref.max():.4f})")
+          f"({ref['steps']} steps): burst (max xi > 0.6) at {burst(ref):.3f} s, mean xi({before:g} s) "
+          f"{mean_xi(ref, before):.6f}, activation {ref['activation_time']:.2f} s, max phi {ref['max_phi']:.4f}, "
+          f"peak phi_Lo {lo_ref.max():.4f}")
+    print("# before the burst: t_burst and mean xi(150 s); after it: the activation time (peak of mean xi), "
+          "max phi and phi_Lo(t)")
     print(f"{'scheme':6s} {'tol':>8s} {'steps':>6s} {'rej':>4s} {'sweeps':>6s} {'wall[s]':>8s} {'cpu[s]':>8s} "
-          f"{'t_act':>8s} {'err':>7s} {'max phi':>8s} {'err':>8s} {'phi_Lo rms err':>14s}")
+          f"{'t_burst':>8s} {'err':>7s} {'xi(150)':>8s} {'err':>8s} {'t_act':>8s} {'err':>7s} {'max phi':>8s} "
+          f"{'err':>8s} {'phi_Lo rms':>10s}")
     for scheme in ("bdf1", "bdf2"):
         for factor in args.ladder:
             tol = 1e-2 * factor
-            r = cached(f"ref_{end:g}_{scheme}_{tol:g}", lambda: scene_run(scheme, tol, end, args.set))
+            r = cached(f"ref_{end:g}{tag}_{scheme}_{tol:g}", lambda: scene_run(scheme, tol, end, args.set))
             lo = lo_on_grid(r)
             print(f"{scheme:6s} {tol:8.1e} {r['steps']:6d} {r['rejected']:4d} {r['sweeps']:6d} {r['wall']:8.1f} "
-                  f"{r['cpu']:8.1f} {r['activation_time']:8.2f} {abs(r['activation_time'] - ref['activation_time']):7.2f} "
+                  f"{r['cpu']:8.1f} {burst(r):8.2f} {abs(burst(r) - burst(ref)):7.2f} {mean_xi(r, before):8.5f} "
+                  f"{abs(mean_xi(r, before) - mean_xi(ref, before)):8.1e} "
+                  f"{r['activation_time']:8.2f} {abs(r['activation_time'] - ref['activation_time']):7.2f} "
                   f"{r['max_phi']:8.4f} {abs(r['max_phi'] - ref['max_phi']):8.1e} "
-                  f"{np.sqrt(np.mean((lo - lo_ref) ** 2)):14.2e}")
+                  f"{np.sqrt(np.mean((lo - lo_ref) ** 2)):10.2e}")
 
 
 def main():

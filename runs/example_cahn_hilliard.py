@@ -12,19 +12,24 @@ split of f with the concave part extrapolated, Newton sweeps, variable-step BDF2
 from the project's step controller (local error of c per step ≤ ``--tolerance`` in the area-weighted
 rms norm).
 
-Cost and accuracy: at the default cell size 2.8 (11.4k triangles) and tolerance 2e-4 the run to
-t = 1000 takes 263 steps (about 2 minutes on one core).  Its free energies are within 0.3 % of a
-run at tolerance 1e-5 at every printed time
-(``python runs/bench_time_order.py ch``); halving the tolerance moves F(100) by 0.2 % and F(1000)
-by 0.03 %.  The spatial error at this cell size is not included (PFHub's own meshes are finer).
+Cost and accuracy (measured, ``python runs/bench_time_order.py ch``): at the default cell size 2.8
+(12,026 triangles) and tolerance 3e-6 the run to t = 1000 takes 719 steps, 84 s of CPU on one core.
+Against a run at tolerance 3e-7 its free energies are within 0.042 % (F(100) = 128.968 against
+128.914) and 0.085 % (F(1000) = 74.050 against 73.988); halving the tolerance moves F(100) by
+0.026 % and F(1000) by 0.04 %.  Looser tolerances reach the same F(100) to 0.2 % from 3e-4 (117
+steps) but not F(1000): at 1e-5 … 3e-4 the late coarsening takes another path and F(1000) is 1–2.5 %
+higher (the table of that benchmark).  The spatial error at this cell size is not included
+(PFHub's own meshes are finer); backward Euler (``--scheme bdf1``) needs about 20 times the steps
+for the same F(100).
 
 Run::
 
-    OMP_NUM_THREADS=1 python runs/example_cahn_hilliard.py [--cell-size 2.8] [--tolerance 2e-4] [--end 1000]
+    OMP_NUM_THREADS=1 python runs/example_cahn_hilliard.py [--cell-size 2.8] [--tolerance 3e-6] [--end 1000] [--scheme bdf1]
 
 It prints a table of t, F, accepted steps and wall time.  ``tests/test_species.py`` imports
-:func:`run`, runs it on a coarse mesh to t = 100 and checks F(0) against the PFHub value and F(100)
-at the default tolerance against a ten-times tighter run.
+:func:`run`: on a coarse mesh it checks F(0) against a quadrature of the initial condition, the
+output times and the mass; a slow test runs the default mesh and tolerance to t = 200 against a
+ten-times tighter run (within 0.1 %).
 """
 from __future__ import annotations
 
@@ -40,7 +45,7 @@ from fipy_rafts.species import CahnHilliard
 HALF_SIDE = 100.0
 PARAMETERS = {"well_height": 5.0, "wells": (0.3, 0.7), "gradient_coefficient": 2.0, "mobility": 5.0}
 CELL_SIZE = 2.8
-TOLERANCE = 2e-4
+TOLERANCE = 3e-6
 END = 1000.0
 REPORT_TIMES = (1.0, 10.0, 100.0, 200.0, 500.0, 1000.0)
 DT_INITIAL = 0.1

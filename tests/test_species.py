@@ -429,21 +429,12 @@ def test_generic_ch_step_raises_when_sweeps_do_not_converge_and_restarts_exactly
     assert resumed.time == ch.time and resumed.history == ch.history
 
 
-def test_pfhub_example_meets_its_stated_accuracy():
-    # the example's default tolerance against a ten-times tighter run, on a coarse mesh to t = 100
+def _example():
     path = Path(__file__).resolve().parents[1] / "runs" / "example_cahn_hilliard.py"
     spec = importlib.util.spec_from_file_location("example_cahn_hilliard", path)
     example = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(example)
-    mesh, ch, rows = example.run(cell_size=10.0, end=100.0)
-    assert mesh.n_cells == 942
-    # F(0) against the integral of the initial condition (midpoint rule on a 2000^2 grid, 319.0432753;
-    # with the exact gradient 319.0432756): the cell-centred discretisation on 942 cells is 1.0e-5 below it
-    assert rows[0][1] == pytest.approx(_pfhub_initial_energy(example.initial_condition), rel=2e-5)
-    _, _, tight = example.run(cell_size=10.0, end=100.0, tolerance=0.1 * example.TOLERANCE)
-    assert [r[0] for r in rows] == [0.0, 1.0, 10.0, 100.0]         # output times hit exactly
-    for (t, f, _, _), (_, f_tight, _, _) in zip(rows, tight):
-        assert abs(f / f_tight - 1) < 1e-2, (t, f, f_tight)
+    return example
 
 
 def _pfhub_initial_energy(initial_condition, n=2000, side=200.0):
@@ -457,6 +448,32 @@ def _pfhub_initial_energy(initial_condition, n=2000, side=200.0):
     cx = (initial_condition(np.stack([X + d, Y], axis=1)) - initial_condition(np.stack([X - d, Y], axis=1))) / (2 * d)
     cy = (initial_condition(np.stack([X, Y + d], axis=1)) - initial_condition(np.stack([X, Y - d], axis=1))) / (2 * d)
     return float(np.sum(5.0 * (c - 0.3) ** 2 * (0.7 - c) ** 2 + 0.5 * 2.0 * (cx ** 2 + cy ** 2)) * h * h)
+
+
+def test_pfhub_example_runs_and_hits_its_output_times():
+    # a coarse mesh, to t = 10: the initial energy (PFHub BM1: F(0) ≈ 319), exact output times, mass
+    example = _example()
+    mesh, ch, rows = example.run(cell_size=10.0, end=10.0)
+    assert mesh.n_cells == 942
+    # F(0) against the integral of the initial condition (midpoint rule on a 2000² grid, 319.0432753):
+    # the cell-centred discretisation on 942 cells is 1.0e-5 below it
+    assert rows[0][1] == pytest.approx(_pfhub_initial_energy(example.initial_condition), rel=2e-5)
+    assert [r[0] for r in rows] == [0.0, 1.0, 10.0]
+    assert rows[2][1] < rows[1][1] < rows[0][1]
+    c0 = example.initial_condition(mesh.cell_centers)
+    assert abs(ch.mass() - mesh.cell_areas @ c0) <= 1e-12 * ch.mass()
+
+
+@pytest.mark.slow
+def test_pfhub_example_meets_its_stated_accuracy():
+    # the default mesh and tolerance to t = 200 against a ten-times tighter run (the docstring's
+    # claim is 0.1 % at every printed time; measured here 0.04 % and 0.05 %)
+    example = _example()
+    _, _, rows = example.run(end=200.0)
+    _, _, tight = example.run(end=200.0, tolerance=0.1 * example.TOLERANCE)
+    assert [r[0] for r in rows] == [0.0, 1.0, 10.0, 100.0, 200.0]
+    for (t, f, _, _), (_, f_tight, _, _) in zip(rows, tight):
+        assert abs(f / f_tight - 1) < 1e-3, (t, f, f_tight)
 
 
 def test_from_scene_uses_initial_state_and_noise():
