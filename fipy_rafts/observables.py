@@ -55,7 +55,8 @@ import numpy as np
 __all__ = ["raft_selector", "snapshot_observables", "free_energy", "SNAPSHOT_COLUMNS",
            "TIME_SERIES_COLUMNS", "peak_time", "time_above", "intervals_above", "TimeSeriesSummary",
            "full_width_half_maximum", "equivalent_duration", "cell_adjacency", "raft_components",
-           "StructureFactor", "pattern_observables", "PATTERN_COLUMNS", "MIN_RAFT_FRACTION",
+           "StructureFactor", "pattern_observables", "PATTERN_COLUMNS", "MIN_RAFT_FRACTION", "BURST_THRESHOLD",
+           "first_crossing",
            "mean_confidence_interval"]
 
 #: keys of :func:`snapshot_observables`, in CSV order
@@ -75,6 +76,23 @@ PATTERN_COLUMNS = ("raft_count", "raft_mean_area", "pattern_wavelength")
 
 #: default smallest raft fraction φ_Lo at which η̄_raft/η0 is reported in the summary
 MIN_RAFT_FRACTION = 0.01
+
+#: max ξ above which GPCR-rich domains have formed (the summary's ``burst_time``)
+BURST_THRESHOLD = 0.6
+
+
+def first_crossing(t, y, level) -> float:
+    """The first time y(t) rises through ``level``, linear between samples (NaN if it never does;
+    t[0] if it starts above)."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    above = np.flatnonzero(np.isfinite(y) & (y > level))
+    if above.size == 0:
+        return math.nan
+    k = int(above[0])
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (level - y[k - 1]) * (t[k] - t[k - 1]) / (y[k] - y[k - 1]))
 
 
 def raft_selector(phi, threshold: float = 1.1, sharpness: float = 50.0) -> np.ndarray:
@@ -570,6 +588,9 @@ class TimeSeriesSummary:
         pressure, and t_creep (given).
     max_thickening, max_thickening_time : float
         Largest max φ/φ_rest − 1 over the samples with t > t_creep and its time (NaN without φ_rest).
+    burst_time : float
+        The first time max ξ exceeds :data:`BURST_THRESHOLD` (GPCR-rich domains have formed),
+        interpolated linearly between samples (NaN if it never does).
     """
     activation_time: float
     activation_value: float
@@ -596,6 +617,7 @@ class TimeSeriesSummary:
     creep_time: float = 0.0
     max_thickening: float = math.nan
     max_thickening_time: float = math.nan
+    burst_time: float = math.nan
 
     @classmethod
     def from_series(cls, series: Mapping[str, Sequence[float]], lifespan_threshold: float = 0.05,
@@ -643,7 +665,8 @@ class TimeSeriesSummary:
                    raft_equivalent_duration=equivalent_duration(t[finite], phi_lo[finite]),
                    min_raft_fraction=float(min_raft_fraction), raft_viscosity_ratio_resolved=res_v,
                    raft_viscosity_ratio_resolved_time=res_t, rest_phi=float(rest_phi),
-                   creep_time=float(creep_time), max_thickening=thick_v,
+                   creep_time=float(creep_time), max_thickening=thick_v, burst_time=first_crossing(
+                       t, col("xi_max"), BURST_THRESHOLD),
                    max_thickening_time=thick_t)
 
     def to_dict(self) -> dict:

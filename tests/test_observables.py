@@ -296,3 +296,14 @@ def test_fwhm_of_the_largest_of_two_pulses_with_an_earlier_tail():
     y = 0.06 * np.exp(-t / 3.0) + 0.1 * np.exp(-0.5 * ((t - 60.0) / 4.0) ** 2)
     assert y[0] > 0.05
     assert full_width_half_maximum(t, y)[0] == pytest.approx(2 * math.sqrt(2 * math.log(2)) * 4.0, rel=1e-3)
+
+
+def test_first_crossing_and_burst_time():
+    from fipy_rafts.observables import first_crossing
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    assert first_crossing(t, np.array([0.1, 0.3, 0.9, 1.0]), 0.6) == pytest.approx(1.5)
+    assert np.isnan(first_crossing(t, np.full(4, 0.2), 0.6))
+    assert first_crossing(t, np.full(4, 0.7), 0.6) == 0.0
+    series = {"t": t, "xi_mean": np.array([0.1, 0.2, 0.3, 0.2]), "xi_max": np.array([0.1, 0.3, 0.9, 1.0]),
+              "phi_Lo": np.zeros(4), "raft_viscosity_ratio": np.ones(4), "phi_max": np.ones(4)}
+    assert TimeSeriesSummary.from_series(series).burst_time == pytest.approx(1.5)
