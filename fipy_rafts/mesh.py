@@ -23,6 +23,7 @@ import json
 import logging
 import os
 import tempfile
+import threading
 import zipfile
 from pathlib import Path
 
@@ -178,7 +179,10 @@ def _generate(spec: MeshSpec, geo_file: Path):
 
     initialized_here = not gmsh.isInitialized()
     if initialized_here:
-        gmsh.initialize(readConfigFiles=False)
+        # gmsh installs a SIGINT handler unless told not to, which Python allows only in the main
+        # thread (a dask worker runs its tasks in other threads)
+        gmsh.initialize(readConfigFiles=False,
+                        interruptible=threading.current_thread() is threading.main_thread())
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.clear()

@@ -53,3 +53,22 @@ def test_invalid_specs():
         MeshSpec(radius=1.0, cell_size=2.0)
     with pytest.raises(ValueError, match="shape"):
         MeshSpec(shape="hexagon")
+
+
+def test_meshing_works_outside_the_main_thread(tmp_path, monkeypatch):
+    # a dask worker runs each run in a worker thread: gmsh must not try to install its SIGINT handler
+    import threading
+    monkeypatch.setenv("FIPY_RAFTS_CACHE", str(tmp_path))
+    result = {}
+
+    def mesh():
+        try:
+            result["mesh"] = build_mesh(MeshSpec(radius=2.0, cell_size=0.7), cache=False)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            result["error"] = exc
+
+    worker = threading.Thread(target=mesh)
+    worker.start()
+    worker.join()
+    assert "error" not in result, result.get("error")
+    assert result["mesh"].n_cells > 10
