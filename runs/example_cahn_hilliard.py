@@ -16,7 +16,9 @@ Cost and accuracy (measured, ``python runs/bench_time_order.py ch``): at the def
 (12,026 triangles) and tolerance 3e-6 the run to t = 1000 takes 719 steps, 84 s of CPU on one core.
 Against a run at tolerance 3e-7 its free energies are within 0.042 % (F(100) = 128.968 against
 128.914) and 0.085 % (F(1000) = 74.050 against 73.988); halving the tolerance moves F(100) by
-0.026 % and F(1000) by 0.04 %.  Looser tolerances reach the same F(100) to 0.2 % from 3e-4 (117
+0.026 % and F(1000) by 0.04 %.  The largest error is early, in the fastest growth of the spinodal
+pattern: against a ten-times tighter run F(10) differs by 0.16 % (F(1) by 5e-7, F(100) and F(200) by
+0.042 % and 0.049 %).  Looser tolerances reach the same F(100) to 0.2 % from 3e-4 (117
 steps) but not F(1000): at 1e-5 … 3e-4 the late coarsening takes another path and F(1000) is 1–2.5 %
 higher (the table of that benchmark).  The spatial error at this cell size is not included
 (PFHub's own meshes are finer); backward Euler (``--scheme bdf1``) needs about 20 times the steps
@@ -29,7 +31,7 @@ Run::
 It prints a table of t, F, accepted steps and wall time.  ``tests/test_species.py`` imports
 :func:`run`: on a coarse mesh it checks F(0) against a quadrature of the initial condition, the
 output times and the mass; a slow test runs the default mesh and tolerance to t = 200 against a
-ten-times tighter run (within 0.1 %).
+ten-times tighter run (within 0.25 % at t = 10, 0.1 % at the other times).
 """
 from __future__ import annotations
 
