@@ -2,7 +2,7 @@
 
     fipy-rafts run SCENE [--set section.key=value ...] [--output DIR] [--restart | --overwrite]
     fipy-rafts analyze SCENE [--set ...] [--json] [--relation full|model]
-    fipy-rafts compare SCENE [--set ...] [--ladder HF:TF ...] [--solvers ...] [--reference ...]
+    fipy-rafts compare SCENE [--set ...] [--ladder HF:TF ...] [--solvers ...] [--reference ...] [--ensemble N]
     fipy-rafts sweep STUDY [--workers N] [--scheduler ADDRESS] [--output DIR] [--set ...]
     fipy-rafts show-defaults
     fipy-rafts scenes
@@ -110,6 +110,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="solver whose finest run is the reference (one of --solvers)")
     c.add_argument("--solvers", nargs="+", choices=SOLVERS, default=list(SOLVERS))
     c.add_argument("--output", help="folder for the table and plot (default: results/<name>-compare)")
+    c.add_argument("--ensemble", type=int, default=0, metavar="N",
+                   help="compare on observables over N seeds (ligand.seed = initial.noise_seed = 1..N), "
+                        "against a separate reference run per seed (see --reference-refinement)")
+    c.add_argument("--reference-refinement", default=None, metavar="HF:TF",
+                   help="with --ensemble: cell-size and tolerance factors of the reference runs, finer "
+                        "than every rung (default 0.7:0.25)")
     w = sub.add_parser("sweep", help="run a study (runs over scene values and seeds) on dask, resumable",
                        description="Run every run of a study file not already completed; write summary.csv "
                                    "and the study figure.  STUDY is a path or the name of a study in "
@@ -152,6 +158,30 @@ def _setup_logging(args):
     root.setLevel(level)
 
 
+def _compare_ensemble(scene, ladder, args) -> int:
+    from .compare import (DEFAULT_ENSEMBLE_REFERENCE, aggregate_ensemble, compare_ensemble,
+                          format_ensemble_table, plot_ensemble_work_precision, verdict)
+    from .output import atomic_write_json, atomic_write_text
+    refinement = _ladder([args.reference_refinement])[0] if args.reference_refinement else DEFAULT_ENSEMBLE_REFERENCE
+    try:
+        records = compare_ensemble(scene, ladder, tuple(args.solvers), range(1, args.ensemble + 1),
+                                   args.reference, refinement)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
+    rows = aggregate_ensemble(records)
+    table = format_ensemble_table(rows)
+    lines = verdict(rows)[1] if {"staggered", "monolithic"} <= set(args.solvers) else []
+    outdir = Path(args.output) if args.output else Path(scene.output.directory) / f"{scene.scene.name}-compare"
+    outdir.mkdir(parents=True, exist_ok=True)
+    text = (f"ensemble of {args.ensemble} seeds; reference: {args.reference} at cell size x {refinement[0]:g}, "
+            f"tolerance x {refinement[1]:g}; mean +- 95 % CI\n{table}\n" + "".join(f"\n{x}" for x in lines) + "\n")
+    atomic_write_text(outdir / "compare_ensemble.txt", text)
+    atomic_write_json(outdir / "compare_ensemble.json", {"records": records, "rows": rows, "verdict": lines})
+    plot_ensemble_work_precision(rows, outdir / "work_precision_ensemble.png")
+    print(text + f"table, records and plot in {outdir}")
+    return 0
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     _setup_logging(args)
@@ -191,6 +221,8 @@ def main(argv=None) -> int:
             ladder = _ladder(args.ladder) if args.ladder else DEFAULT_LADDER
             if args.reference not in args.solvers:
                 raise SceneError(f"--reference {args.reference}: not among --solvers {' '.join(args.solvers)}")
+            if args.ensemble:
+                return _compare_ensemble(scene, ladder, args)
             times = tuple(scene.output.snapshot_times) or (scene.time.end,)
             runs, ref, rows = compare_scene(scene, ladder, tuple(args.solvers), args.reference, times)
             table = format_table(rows, times)

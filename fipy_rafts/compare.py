@@ -39,7 +39,10 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["SolverRun", "run_staggered", "run_monolithic", "transfer", "field_difference", "ladder_scene",
-           "compare_scene", "format_table", "format_timing", "plot_work_precision", "DEFAULT_LADDER"]
+           "compare_scene", "format_table", "format_timing", "plot_work_precision", "DEFAULT_LADDER",
+           "ENSEMBLE_OBSERVABLES", "DEFAULT_ENSEMBLE_REFERENCE", "seed_scene", "run_summary", "relative_error",
+           "compare_ensemble", "aggregate_ensemble", "wall_at_error", "verdict", "format_ensemble_table",
+           "plot_ensemble_work_precision"]
 
 #: (cell size factor relative to the scene's, time tolerance factor relative to the scene's)
 DEFAULT_LADDER = ((2.0, 4.0), (1.4, 2.0), (1.0, 1.0))
@@ -311,6 +314,252 @@ def plot_work_precision(rows, times, path):
     ax.set_ylabel(f"relative L2 error of xi at t = {t:g} s")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
+    fig.tight_layout()
+    from .output import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    return path
+
+
+# ------------------------------------------------------------------ ensembles of seeds, on observables
+#: summary observables of the ensemble comparison (:class:`~fipy_rafts.observables.TimeSeriesSummary`)
+ENSEMBLE_OBSERVABLES = ("activation_time", "max_thickening", "burst_time", "peak_phi_Lo", "raft_fwhm")
+#: default reference of the ensemble comparison: cell size and tolerance factors relative to the scene
+DEFAULT_ENSEMBLE_REFERENCE = (0.7, 0.25)
+#: speed-up at equal error that the verdict calls a clear win
+CLEAR_SPEEDUP = 2.0
+
+
+def seed_scene(scene, seed: int):
+    """The scene with its ligand spot pattern and initial noise drawn from ``seed``."""
+    return scene.replace(ligand={"seed": int(seed)}, initial={"noise_seed": int(seed)})
+
+
+def run_summary(run: SolverRun, scene) -> dict:
+    """The run summary's observables of one in-memory run (the same numbers ``fipy-rafts run`` reports)."""
+    from .observables import TimeSeriesSummary
+    from .simulation import rest_state
+
+    obs = scene.observables
+    rest_phi, creep_time = rest_state(scene)
+    s = TimeSeriesSummary.from_series(run.series, obs.lifespan_threshold, min_raft_fraction=obs.min_raft_fraction,
+                                      rest_phi=rest_phi, creep_time=creep_time)
+    return {k: v for k, v in s.to_dict().items() if not isinstance(v, (list, tuple))}
+
+
+def relative_error(value, reference) -> float:
+    """|value − reference| / |reference| (NaN when either is missing or the reference is 0)."""
+    if not (math.isfinite(value) and math.isfinite(reference)) or reference == 0:
+        return math.nan
+    return abs(value - reference) / abs(reference)
+
+
+def compare_ensemble(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monolithic"), seeds=range(1, 9),
+                     reference="staggered", reference_refinement=DEFAULT_ENSEMBLE_REFERENCE,
+                     observables=ENSEMBLE_OBSERVABLES):
+    """Both solvers over a ladder, each rung on an ensemble of seeds, errors of observables.
+
+    For every seed (:func:`seed_scene`) each solver runs every rung (:func:`ladder_scene`), and one
+    run of ``reference`` at ``reference_refinement`` (cell size and tolerance factors) gives that
+    seed's reference values.  The reference must be finer than every rung of either ladder (both
+    factors smaller than the smallest rung's), so no rung is its own reference.  The error of an
+    observable in a run is :func:`relative_error` against the same seed's reference (a paired
+    difference: the pattern a seed draws is the same at every resolution, up to its discretisation).
+
+    Returns ``records``: one dict per run (solver, rung factors, cells, seed, wall, steps,
+    iterations, status, each observable and its error, ``reference`` true for the reference runs).
+    :func:`aggregate_ensemble` turns them into means ± 95 % confidence intervals.
+    """
+    from .mesh import build_mesh
+
+    ladder = [tuple(map(float, r)) for r in ladder]
+    hf_ref, tf_ref = map(float, reference_refinement)
+    if not (hf_ref < min(h for h, _ in ladder) and tf_ref < min(t for _, t in ladder)):
+        raise ValueError(f"compare ensemble: the reference ({hf_ref:g}:{tf_ref:g}) must be finer than every rung "
+                         f"of the ladder {' '.join(f'{h:g}:{t:g}' for h, t in ladder)} in both cell size and tolerance")
+    if reference not in ("staggered", "monolithic"):
+        raise ValueError(f"compare ensemble: unknown reference solver {reference!r}")
+    seeds = [int(s) for s in seeds]
+    if len(seeds) < 2:
+        raise ValueError("compare ensemble: a confidence interval needs at least 2 seeds")
+    runners = {"staggered": run_staggered, "monolithic": run_monolithic}
+    times = (scene.time.end,)
+    meshes = {}
+
+    def mesh_of(sc):
+        key = sc.mesh.cell_size
+        if key not in meshes:
+            meshes[key] = build_mesh(sc.mesh_spec())
+        return meshes[key]
+
+    jobs = [(seed, reference, (hf_ref, tf_ref), True) for seed in seeds]
+    jobs += [(seed, solver, rung, False) for seed in seeds for solver in solvers for rung in ladder]
+    records, refs = [], {}
+    t_start = time.perf_counter()
+    for k, (seed, solver, (hf, tf), is_ref) in enumerate(jobs, 1):
+        sc = ladder_scene(seed_scene(scene, seed), hf, tf)
+        mesh = mesh_of(sc)
+        run = runners[solver](sc, mesh, times)
+        run.fields = {}
+        summary = run_summary(run, sc)
+        rec = {"solver": solver, "cell_factor": hf, "tolerance_factor": tf, "cells": mesh.n_cells,
+               "cell_size": sc.mesh.cell_size, "tolerance": sc.time.tolerance, "seed": seed,
+               "reference": is_ref, "wall": run.wall_time, "steps": run.steps, "iterations": run.iterations,
+               "status": run.status}
+        if is_ref:
+            refs[seed] = summary
+        for name in observables:
+            rec[name] = float(summary.get(name, math.nan))
+            rec[f"{name}_err"] = relative_error(rec[name], float(refs[seed].get(name, math.nan)))
+        records.append(rec)
+        elapsed = time.perf_counter() - t_start
+        log.info("compare ensemble: %d/%d %s%s seed %d, %d cells, tol %.2g: %.1f s (%s) | ETA %.0f s", k, len(jobs),
+                 solver, " (reference)" if is_ref else "", seed, mesh.n_cells, sc.time.tolerance, run.wall_time,
+                 run.status, elapsed / k * (len(jobs) - k))
+    return records
+
+
+def aggregate_ensemble(records, observables=ENSEMBLE_OBSERVABLES):
+    """Per (solver, rung): runs, completed runs, wall time, each observable and its error as
+    (mean, 95 % CI half width) over the seeds (:func:`~fipy_rafts.observables.mean_confidence_interval`).
+    Runs that stopped early count in ``runs`` but not in the means."""
+    from .observables import mean_confidence_interval
+
+    groups = {}
+    for r in records:
+        groups.setdefault((r["solver"], r["cell_factor"], r["tolerance_factor"], r["reference"]), []).append(r)
+    rows = []
+    for (solver, hf, tf, is_ref), group in groups.items():
+        ok = [r for r in group if r["status"] == "ok"]
+        row = {"solver": solver, "cell_factor": hf, "tolerance_factor": tf, "reference": is_ref,
+               "cells": group[0]["cells"], "cell_size": group[0]["cell_size"], "tolerance": group[0]["tolerance"],
+               "runs": len(group), "completed": len(ok),
+               "wall": mean_confidence_interval([r["wall"] for r in ok])}
+        for name in observables:
+            row[name] = mean_confidence_interval([r[name] for r in ok])
+            row[f"{name}_err"] = mean_confidence_interval([r[f"{name}_err"] for r in ok])
+        rows.append(row)
+    rows.sort(key=lambda r: (r["reference"], r["solver"], -r["cell_factor"], -r["tolerance_factor"]))
+    return rows
+
+
+def _envelope(points):
+    """The cheapest-first lower envelope of (wall, error) points: each kept point more accurate than
+    every cheaper one."""
+    out = []
+    for w, e in sorted(p for p in points if math.isfinite(p[0]) and math.isfinite(p[1]) and p[1] > 0):
+        if not out or e < out[-1][1]:
+            out.append((w, e))
+    return out
+
+
+def wall_at_error(points, error) -> float:
+    """Wall time a solver needs for ``error``: log–log interpolation along :func:`_envelope` of its
+    (wall, error) points; its cheapest wall time for errors above all it reached; NaN below them."""
+    env = _envelope(points)
+    if not env:
+        return math.nan
+    if error >= env[0][1]:
+        return env[0][0]  # the cheapest run is already that accurate (an upper bound of the cost)
+    for (w0, e0), (w1, e1) in zip(env, env[1:]):
+        if e1 <= error <= e0:
+            s = (math.log(error) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return math.exp(math.log(w0) + s * (math.log(w1) - math.log(w0)))
+    return math.nan
+
+
+def verdict(rows, observables=ENSEMBLE_OBSERVABLES, contender="staggered", baseline="monolithic"):
+    """Speed-up of ``contender`` over ``baseline`` at equal error, per observable.
+
+    For each of the contender's rungs with error e (ensemble mean), the baseline's wall time at e
+    (:func:`wall_at_error`: the cheapest baseline rung at least as accurate, or the log–log
+    interpolation between its rungs) over the contender's.  Returns {observable: list of (error,
+    contender wall, baseline wall, speed-up)} and the lines of text that say it.
+    """
+    out, lines = {}, []
+    for name in observables:
+        pts = {s: [(r["wall"][0], r[f"{name}_err"][0]) for r in rows if r["solver"] == s and not r["reference"]]
+               for s in (contender, baseline)}
+        result = []
+        for w, e in _envelope(pts[contender]):
+            wb = wall_at_error(pts[baseline], e)
+            result.append((e, w, wb, wb / w if math.isfinite(wb) else math.nan))
+        out[name] = result
+        common = [x for x in result if math.isfinite(x[3])]
+        best_b = min((e for _, e in _envelope(pts[baseline])), default=math.nan)
+        best_c = min((e for _, e in _envelope(pts[contender])), default=math.nan)
+        if common:
+            lo, hi = min(x[3] for x in common), max(x[3] for x in common)
+            if lo >= CLEAR_SPEEDUP:
+                say = f"{contender} >= {CLEAR_SPEEDUP:g}x faster at every common error ({lo:.1f}-{hi:.1f}x)"
+            elif hi < 1 / CLEAR_SPEEDUP:
+                say = f"{baseline} >= {CLEAR_SPEEDUP:g}x faster at every common error ({1 / hi:.1f}-{1 / lo:.1f}x)"
+            else:
+                say = f"speed-up of {contender} {lo:.2f}-{hi:.2f}x at the common errors: no clear winner"
+            where = ", ".join(f"{x[3]:.2f}x at {x[0]:.2g}" for x in common)
+            lines.append(f"{name}: {say} [{where}]")
+        else:
+            lines.append(f"{name}: no common error (best {contender} {best_c:.2g}, best {baseline} {best_b:.2g})")
+        if math.isfinite(best_c) and math.isfinite(best_b) and (best_c < best_b / CLEAR_SPEEDUP
+                                                               or best_b < best_c / CLEAR_SPEEDUP):
+            lines[-1] += (f"; only {contender if best_c < best_b else baseline} reaches "
+                          f"{min(best_b, best_c):.2g}")
+    return out, lines
+
+
+def _pm(pair, fmt) -> str:
+    mean, half = pair
+    return f"{mean:{fmt}}±{half:{fmt}}" if math.isfinite(half) else f"{mean:{fmt}}"
+
+
+def format_ensemble_table(rows, observables=ENSEMBLE_OBSERVABLES) -> str:
+    """The ensemble table: per solver and rung the wall time and every observable with its error,
+    each as mean ± 95 % CI over the seeds."""
+    head = f"{'solver':11s} {'rung':>9s} {'cells':>6s} {'tol':>8s} {'n':>5s} {'wall[s]':>12s}" + "".join(
+        f" {name:>22s} {'err':>16s}" for name in observables)
+    lines = [head]
+    for r in rows:
+        rung = "reference" if r["reference"] else f"{r['cell_factor']:g}:{r['tolerance_factor']:g}"
+        lines.append(f"{r['solver']:11s} {rung:>9s} {r['cells']:6d} {r['tolerance']:8.1e} "
+                     f"{r['completed']:>2d}/{r['runs']:<2d} {_pm(r['wall'], '.1f'):>12s}" + "".join(
+                         f" {_pm(r[name], '.4g'):>22s} {_pm(r[f'{name}_err'], '.1e') if not r['reference'] else '':>16s}"
+                         for name in observables))
+    return "\n".join(lines)
+
+
+def plot_ensemble_work_precision(rows, path, observables=ENSEMBLE_OBSERVABLES):
+    """One panel per observable: its mean relative error against mean wall time, per solver, with
+    the 95 % confidence intervals of both as error bars."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    n = len(observables)
+    cols = min(n, 3)
+    fig = Figure(figsize=(4.2 * cols, 3.6 * math.ceil(n / cols)))
+    for i, name in enumerate(observables):
+        ax = fig.add_subplot(math.ceil(n / cols), cols, i + 1)
+        for solver, marker in (("staggered", "o-"), ("monolithic", "s--")):
+            pts = sorted((r["wall"], r[f"{name}_err"]) for r in rows
+                         if r["solver"] == solver and not r["reference"] and np.isfinite(r[f"{name}_err"][0]))
+            if not pts:
+                continue
+            w = np.array([p[0][0] for p in pts])
+            e = np.array([p[1][0] for p in pts])
+            we = np.nan_to_num(np.array([p[0][1] for p in pts]))
+            ee = np.nan_to_num(np.array([p[1][1] for p in pts]))
+            # asymmetric bars that stay positive on the log axis
+            ax.errorbar(w, e, xerr=we, yerr=[np.minimum(ee, 0.9 * e), ee], fmt=marker, capsize=3, label=solver)
+        if not ax.lines:
+            ax.text(0.5, 0.5, "no positive errors", ha="center", va="center", transform=ax.transAxes)
+            ax.set_title(name, fontsize=9)
+            continue
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time per run (s)")
+        ax.set_ylabel(f"relative error of {name}")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     from .output import atomic_path
     with atomic_path(path) as tmp:

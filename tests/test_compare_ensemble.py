@@ -1,0 +1,105 @@
+"""The ensemble mode of ``fipy-rafts compare``: observables over seeds, errors against a separate
+finer reference, means ± 95 % CI, and the verdict at equal error."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fipy_rafts.compare import (aggregate_ensemble, compare_ensemble, format_ensemble_table,
+                                plot_ensemble_work_precision, relative_error, seed_scene, verdict,
+                                wall_at_error)
+from fipy_rafts.scene import load_scene
+
+SCENE = Path(__file__).resolve().parent.parent / "runs" / "agreement.toml"
+
+
+def _record(solver, hf, wall, errors, seed):
+    rec = {"solver": solver, "cell_factor": hf, "tolerance_factor": hf, "reference": False, "cells": 100,
+           "cell_size": 0.1 * hf, "tolerance": 1e-3 * hf, "seed": seed, "wall": wall, "steps": 1, "iterations": 1,
+           "status": "ok"}
+    for name, e in errors.items():
+        rec[name] = 1.0 + e
+        rec[f"{name}_err"] = e
+    return rec
+
+
+def test_wall_at_error_interpolates_in_log_log_along_the_envelope():
+    # error = 1/wall: at error 0.1 (between wall 5 and 20) the interpolation is exact, wall 10
+    points = [(5.0, 0.2), (20.0, 0.05), (7.0, 0.3)]   # (7, 0.3) is dominated and ignored
+    assert wall_at_error(points, 0.1) == pytest.approx(10.0)
+    assert wall_at_error(points, 0.5) == 5.0           # the cheapest run is already that accurate
+    assert math.isnan(wall_at_error(points, 0.01))     # more accurate than any run
+
+
+def test_aggregate_gives_the_student_t_interval_and_the_verdict_a_known_speed_up():
+    # staggered errors e = 1/wall, monolithic e = 3/wall: at equal error the baseline needs 3x the time
+    records = []
+    for seed, jitter in zip((1, 2, 3), (-0.1, 0.0, 0.1)):
+        for hf, wall in ((2.0, 1.0), (1.0, 4.0)):
+            records.append(_record("staggered", hf, wall, {"activation_time": (1 + jitter) / wall}, seed))
+            records.append(_record("monolithic", hf, 3 * wall, {"activation_time": (1 + jitter) / wall}, seed))
+    rows = aggregate_ensemble(records, observables=("activation_time",))
+    first = next(r for r in rows if r["solver"] == "staggered" and r["cell_factor"] == 2.0)
+    mean, half = first["activation_time_err"]
+    # samples 0.9, 1.0, 1.1: s = 0.1, t(0.975, 2) = 4.3027
+    assert mean == pytest.approx(1.0) and half == pytest.approx(4.302653 * 0.1 / math.sqrt(3), rel=1e-5)
+    assert first["wall"] == (1.0, 0.0)
+    speed, lines = verdict(rows, observables=("activation_time",))
+    assert [round(x[3], 9) for x in speed["activation_time"]] == [3.0, 3.0]
+    assert "staggered >= 2x faster" in lines[0]
+    assert "activation_time" in format_ensemble_table(rows, observables=("activation_time",))
+
+
+def test_verdict_reports_no_clear_winner_when_both_cost_the_same():
+    records = [_record(s, hf, w, {"max_thickening": 1 / w}, seed)
+               for seed in (1, 2) for s in ("staggered", "monolithic") for hf, w in ((2.0, 1.0), (1.0, 4.0))]
+    rows = aggregate_ensemble(records, observables=("max_thickening",))
+    assert "no clear winner" in verdict(rows, observables=("max_thickening",))[1][0]
+
+
+def test_relative_error_and_seed_scene():
+    assert relative_error(1.1, 1.0) == pytest.approx(0.1)
+    assert math.isnan(relative_error(float("nan"), 1.0)) and math.isnan(relative_error(1.0, 0.0))
+    sc = seed_scene(load_scene(SCENE), 7)
+    assert sc.ligand.seed == 7 and sc.initial.noise_seed == 7
+
+
+def test_the_reference_must_be_finer_than_every_rung():
+    with pytest.raises(ValueError, match="finer than every rung"):
+        compare_ensemble(load_scene(SCENE), ladder=((2.0, 2.0), (1.0, 1.0)), seeds=(1, 2),
+                         reference_refinement=(1.0, 0.5))
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        compare_ensemble(load_scene(SCENE), ladder=((1.0, 1.0),), seeds=(1,), reference_refinement=(0.5, 0.5))
+
+
+def test_ensemble_on_a_small_scene_runs_both_solvers_and_pairs_each_seed_with_its_reference(tmp_path):
+    # the agreement physics on a 2.5 um disk, 60 s of fixed 10 s steps (the rungs scale the step)
+    scene = load_scene(SCENE).replace(mesh={"radius": 2.5, "cell_size": 0.7},
+                                      time={"end": 60.0, "dt_initial": 10.0, "dt_max": 10.0},
+                                      output={"snapshot_times": []})
+    names = ("max_thickening", "activation_time")
+    records = compare_ensemble(scene, ladder=((1.4, 2.0), (1.0, 1.0)), seeds=(1, 2), reference="staggered",
+                               reference_refinement=(0.7, 0.5), observables=names)
+    assert len(records) == 2 * (1 + 2 * 2)
+    assert all(r["status"] == "ok" for r in records)
+    refs = {r["seed"]: r for r in records if r["reference"]}
+    assert sorted(refs) == [1, 2]
+    for r in records:
+        assert r["max_thickening"] > 0
+        expected = abs(r["max_thickening"] - refs[r["seed"]]["max_thickening"]) / refs[r["seed"]]["max_thickening"]
+        assert r["max_thickening_err"] == pytest.approx(expected, rel=1e-12, abs=0)
+    # the two seeds draw different spot patterns: different trajectories
+    assert refs[1]["max_thickening"] != refs[2]["max_thickening"]
+    rows = aggregate_ensemble(records, observables=names)
+    assert {(r["solver"], r["reference"]) for r in rows} == {("staggered", True), ("staggered", False),
+                                                             ("monolithic", False)}
+    assert all(r["completed"] == 2 for r in rows)
+    # finer rungs of the same solver are closer to the finer reference
+    stag = {r["cell_factor"]: r["max_thickening_err"][0] for r in rows if r["solver"] == "staggered"
+            and not r["reference"]}
+    assert stag[1.0] < stag[1.4]
+    path = plot_ensemble_work_precision(rows, tmp_path / "wp.png", observables=names)
+    assert path.stat().st_size > 1000
