@@ -541,7 +541,8 @@ def plot_ensemble_work_precision(rows, path, observables=ENSEMBLE_OBSERVABLES):
         ax = fig.add_subplot(math.ceil(n / cols), cols, i + 1)
         for solver, marker in (("staggered", "o-"), ("monolithic", "s--")):
             pts = sorted((r["wall"], r[f"{name}_err"]) for r in rows
-                         if r["solver"] == solver and not r["reference"] and np.isfinite(r[f"{name}_err"][0]))
+                         if r["solver"] == solver and not r["reference"] and np.isfinite(r[f"{name}_err"][0])
+                         and r[f"{name}_err"][0] > 0)
             if not pts:
                 continue
             w = np.array([p[0][0] for p in pts])
