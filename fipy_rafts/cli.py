@@ -163,6 +163,8 @@ def _compare_ensemble(scene, ladder, args) -> int:
                           format_ensemble_table, plot_ensemble_work_precision, verdict)
     from .output import atomic_write_json, atomic_write_text
     refinement = _ladder([args.reference_refinement])[0] if args.reference_refinement else DEFAULT_ENSEMBLE_REFERENCE
+    if args.ensemble < 2:
+        raise SceneError(f"--ensemble {args.ensemble}: a confidence interval needs at least 2 seeds")
     try:
         records = compare_ensemble(scene, ladder, tuple(args.solvers), range(1, args.ensemble + 1),
                                    args.reference, refinement)

@@ -380,8 +380,8 @@ def compare_ensemble(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monoli
     if reference not in ("staggered", "monolithic"):
         raise ValueError(f"compare ensemble: unknown reference solver {reference!r}")
     seeds = [int(s) for s in seeds]
-    if len(seeds) < 2:
-        raise ValueError("compare ensemble: a confidence interval needs at least 2 seeds")
+    if not seeds:
+        raise ValueError("compare ensemble: no seeds")
     runners = {"staggered": run_staggered, "monolithic": run_monolithic}
     times = (scene.time.end,)
     meshes = {}

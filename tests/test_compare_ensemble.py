@@ -71,8 +71,14 @@ def test_the_reference_must_be_finer_than_every_rung():
     with pytest.raises(ValueError, match="finer than every rung"):
         compare_ensemble(load_scene(SCENE), ladder=((2.0, 2.0), (1.0, 1.0)), seeds=(1, 2),
                          reference_refinement=(1.0, 0.5))
-    with pytest.raises(ValueError, match="at least 2 seeds"):
-        compare_ensemble(load_scene(SCENE), ladder=((1.0, 1.0),), seeds=(1,), reference_refinement=(0.5, 0.5))
+    with pytest.raises(ValueError, match="no seeds"):
+        compare_ensemble(load_scene(SCENE), ladder=((1.0, 1.0),), seeds=(), reference_refinement=(0.5, 0.5))
+
+
+def test_cli_refuses_an_ensemble_of_one_seed(capsys):
+    from fipy_rafts.cli import main
+    assert main(["compare", str(SCENE), "--ensemble", "1"]) == 2
+    assert "at least 2 seeds" in capsys.readouterr().err
 
 
 def test_ensemble_on_a_small_scene_runs_both_solvers_and_pairs_each_seed_with_its_reference(tmp_path):
