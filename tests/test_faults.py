@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from fipy_rafts import mesh as mesh_module
-from fipy_rafts import output
 from fipy_rafts.cli import main
 from fipy_rafts.mesh import MAX_CELLS, MeshError, MeshSpec, build_mesh
 from fipy_rafts.output import (CheckpointSchedule, RunDirectory, RunLock, atomic_write_text,
@@ -195,7 +194,7 @@ def test_unusable_output_is_one_line(tmp_path, capsys, monkeypatch, target):
                 raise PermissionError(13, "Permission denied", str(path))
             return real_open(path, flags, *args)
 
-        monkeypatch.setattr(output.os, "open", read_only_open)
+        monkeypatch.setattr(os, "open", read_only_open)
         words = ["cannot write there", "Permission denied"]
     code = main(["-q", "run", str(scene), "--output", str(out)])
     one_error_line(capsys, code, 2, *words)

@@ -62,7 +62,7 @@ def test_atomic_write_survives_failing_fsync(tmp_path, monkeypatch):
     def broken_fsync(fd):
         raise OSError("no space left on device")
 
-    monkeypatch.setattr(output.os, "fsync", broken_fsync)
+    monkeypatch.setattr(os, "fsync", broken_fsync)
     with pytest.raises(OSError):
         write_checkpoint(target, {"x": np.arange(5.0)}, scene_toml_text=Scene().to_toml())
     assert target.read_bytes() == before
