@@ -110,22 +110,19 @@ def run_staggered(scene, mesh, times) -> SolverRun:
 
 def run_monolithic(scene, mesh, times) -> SolverRun:
     """Run the monolithic FE baseline in memory: its cell-averaged fields at ``times`` and the
-    observables after every accepted step (same columns as the staggered solver)."""
+    observables after every accepted step (same columns as the staggered solver, η from the
+    scene's viscosity law; no free energy)."""
     from .baseline import MonolithicSolver
-    from .observables import snapshot_observables
+    from .observables import state_observables
     from .stepper import StepStop
 
-    eta0 = scene.viscosity.eta0
-    tau = scene.viscosity.tau if scene.viscosity.law == "strain-sensitive" else 0.0
-    obs = scene.observables
     rows, fields = [], {}
     observe_seconds = [0.0]
 
     def observe(solver, info):
         t_obs = time.perf_counter()
         f = solver.cell_fields()
-        row = snapshot_observables(f["area"], f["xi"], f["zeta"], f["phi"], f["trC"], f["Kr"], eta0=eta0,
-                                   tau=tau, raft_threshold=obs.raft_threshold, raft_sharpness=obs.raft_sharpness)
+        row = state_observables(scene.observables, solver.prm.law, f["area"], f)
         row["t"] = solver.t
         rows.append(row)
         for t in times:

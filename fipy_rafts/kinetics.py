@@ -1,8 +1,12 @@
-"""Reaction kinetics Γ_i and the remodelling Jacobian K_r (model guide §3–§4).
+"""Reaction kinetics Γ_i, the thickening load W and the remodelling Jacobian K_r (model guide §3–§4).
 
 Lotka–Volterra terms (rates in 1/s)::
 
     Γ_ξ = ξ (α_ξ − δ_ξ − β_ξζ ζ),    Γ_ζ = ζ (−δ_ζ + β_ζξ ξ)
+
+Thickening load on the membrane (MPa)::
+
+    W = Σ_i w_i (n_i − n_i⁰)
 
 Remodelling Jacobian, from the mixture rule ρ(ξ, ζ) = ρ_L (1 − s) + ρ_P s with
 s = ξ + ζ and r = ρ_P/ρ_L::
@@ -14,8 +18,7 @@ Functions work on numpy arrays and on FiPy variables alike.
 """
 from __future__ import annotations
 
-__all__ = ["reaction_xi", "reaction_zeta", "remodelling_jacobian", "remodelling_jacobian_derivative",
-           "double_well_derivative", "double_well_curvature", "double_well_energy"]
+__all__ = ["reaction_xi", "reaction_zeta", "thickening", "remodelling_jacobian", "remodelling_jacobian_derivative"]
 
 
 def reaction_xi(xi, zeta, alpha, decay_xi, inhibition_xi):
@@ -28,6 +31,11 @@ def reaction_zeta(xi, zeta, decay_zeta, activation_zeta):
     return zeta * (-decay_zeta + activation_zeta * xi)
 
 
+def thickening(xi, zeta, w_xi, w_zeta, xi0, zeta0):
+    """W = w_ξ (ξ − ξ⁰) + w_ζ (ζ − ζ⁰) (MPa): the species' load on the membrane (``Physics.couplings``)."""
+    return w_xi * (xi - xi0) + w_zeta * (zeta - zeta0)
+
+
 def remodelling_jacobian(xi, zeta, density_ratio, xi0, zeta0):
     """K_r(ξ, ζ) = (1 + (r − 1)(ξ⁰ + ζ⁰)) / (1 + (r − 1)(ξ + ζ))."""
     r1 = density_ratio - 1.0
@@ -38,18 +46,3 @@ def remodelling_jacobian_derivative(xi, zeta, density_ratio, xi0, zeta0):
     """∂K_r/∂ξ = ∂K_r/∂ζ = −(r − 1) K_r / (1 + (r − 1)(ξ + ζ))."""
     r1 = density_ratio - 1.0
     return -r1 * (1.0 + r1 * (xi0 + zeta0)) / (1.0 + r1 * (xi + zeta)) ** 2
-
-
-def double_well_energy(n, epsilon):
-    """f(n) = n² (1 − n)² / (4 ε), so that f′ is the paper's (1/(2ε)) n(1 − n)(1 − 2n)."""
-    return n ** 2 * (1 - n) ** 2 / (4.0 * epsilon)
-
-
-def double_well_derivative(n, epsilon):
-    """f′(n) = (1/(2ε)) n (1 − n)(1 − 2n)."""
-    return n * (1 - n) * (1 - 2 * n) / (2.0 * epsilon)
-
-
-def double_well_curvature(n, epsilon):
-    """f″(n) = (1 − 6n + 6n²) / (2ε); negative in the spinodal (3 ∓ √3)/6."""
-    return (1 - 6 * n + 6 * n ** 2) / (2.0 * epsilon)

@@ -136,16 +136,14 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .wellmixed import homogeneous_stretch  # noqa: F401  (re-exported: the §9 root)
-
+from .constitutive import cofactor, determinant, follower_traction, nominal_stress_and_tangent
 from .fv_operators import (BlockProductPattern, FVGeometry, face_gradient_operators, face_interpolation_operator,
                            face_normal_difference_operators, fv_geometry, nested_dissection_order)
 from .sparse_direct import BACKENDS, DirectSolver
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MechanicsSolver", "MechanicsResult", "MechanicsError", "homogeneous_stretch",
-           "homogeneous_creep_rhs", "nominal_stress", "nominal_stress_and_tangent"]
+__all__ = ["MechanicsSolver", "MechanicsResult", "MechanicsError"]
 
 
 #: a kept factor is dropped when more reused steps than this would still be needed (one reused step,
@@ -162,133 +160,6 @@ class MechanicsError(RuntimeError):
         self.fatal = fatal
         hist = ", ".join(f"{r:.3e}" for r in self.residual_history)
         super().__init__(f"{message}; relative residual history: [{hist}]")
-
-
-# --------------------------------------------------------------------------- constitutive law
-
-def _cof(F):
-    """Cofactor J F⁻ᵀ of 2×2 matrices (..., 2, 2)."""
-    c = np.empty_like(F)
-    c[..., 0, 0] = F[..., 1, 1]
-    c[..., 0, 1] = -F[..., 1, 0]
-    c[..., 1, 0] = -F[..., 0, 1]
-    c[..., 1, 1] = F[..., 0, 0]
-    return c
-
-
-def _det(F):
-    return F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
-
-
-_E = np.zeros((2, 2, 2, 2))          # unit matrices E_kl
-for _k in range(2):
-    for _l in range(2):
-        _E[_k, _l, _k, _l] = 1.0
-_DCOF = np.zeros((2, 2, 2, 2))       # ∂cof_ij/∂F_kl
-_DCOF[0, 0, 1, 1] = 1.0
-_DCOF[0, 1, 1, 0] = -1.0
-_DCOF[1, 0, 0, 1] = -1.0
-_DCOF[1, 1, 0, 0] = 1.0
-
-
-def nominal_stress(F, G, W, eta=None, F_old=None, dt=None):
-    """P0(F) of MODEL.md §2 (arrays (..., 2, 2); W, eta broadcast over ...).
-
-    The viscous term is included when ``dt`` is not None (``eta`` an array or
-    scalar, already evaluated)."""
-    J = _det(F)
-    c = _cof(F)
-    W = np.asarray(W)[..., None, None]
-    P = G * F + (-G * J[..., None, None] ** -3 + W * J[..., None, None] ** -2) * c
-    if dt is not None:
-        Finv = np.swapaxes(c, -1, -2) / J[..., None, None]
-        L = np.matmul((F - F_old) / dt, Finv)
-        M = 0.5 * (L + np.swapaxes(L, -1, -2)) + np.trace(L, axis1=-2, axis2=-1)[..., None, None] * np.eye(2)
-        P = P + 2.0 * np.asarray(eta)[..., None, None] * np.matmul(M, c / J[..., None, None])
-    return P
-
-
-def nominal_stress_and_tangent(F, G, W, law=None, F_old=None, dt=None, *, tangent=True):
-    """P0(F), A = ∂P0_ij/∂F_kl (shape (..., 2, 2, 2, 2); None unless ``tangent``), η and tr C.
-
-    Elastic part (c = cof F = J F⁻ᵀ)::
-
-        P_e = G F − G J⁻³ c + W J⁻² c
-        A_e = G δ_ik δ_jl + (3G J⁻⁴ − 2W J⁻³) c_ij c_kl + (W J⁻² − G J⁻³) ∂c_ij/∂F_kl
-
-    Viscous part, P_v = 2η M F⁻ᵀ with L = Ḟ F⁻¹, M = sym L + (tr L) I,
-    Ḟ = (F − F_old)/dt::
-
-        ∂L/∂F_kl = (E_kl/dt − L E_kl) F⁻¹,   ∂F⁻ᵀ/∂F_kl = −F⁻ᵀ E_lk F⁻ᵀ
-        ∂η/∂F_kl = η′(tr C) (2 F_kl − 2 J⁻³ c_kl)
-
-    η is evaluated when a ``law`` is given, the viscous part when ``dt`` is given.
-    """
-    J = _det(F)
-    c = _cof(F)
-    Jb = J[..., None, None]
-    Wb = np.asarray(W, dtype=float)[..., None, None]
-    P = G * F + (-G * Jb ** -3 + Wb * Jb ** -2) * c
-    A = None
-    if tangent:
-        a1 = (3 * G * Jb ** -4 - 2 * Wb * Jb ** -3)[..., None, None]
-        a2 = (Wb * Jb ** -2 - G * Jb ** -3)[..., None, None]
-        A = G * _E + a1 * c[..., :, :, None, None] * c[..., None, None, :, :] + a2 * _DCOF
-    trC = np.einsum("...ij,...ij->...", F, F) + J ** -2
-    eta = None
-    if law is not None:
-        eta = np.asarray(law.value(trC), dtype=float) * np.ones_like(J)
-    if dt is not None:
-        Finv = np.swapaxes(c, -1, -2) / Jb
-        FinvT = c / Jb
-        L = np.matmul((F - F_old) / dt, Finv)
-        I2 = np.eye(2)
-        M = 0.5 * (L + np.swapaxes(L, -1, -2)) + np.trace(L, axis1=-2, axis2=-1)[..., None, None] * I2
-        MFt = np.matmul(M, FinvT)
-        etab = eta[..., None, None]
-        P = P + 2.0 * etab * MFt
-        if tangent:
-            A += _viscous_tangent(L, M, MFt, Finv, FinvT, eta, law.derivative(trC), 2.0 * F - 2.0 * Jb ** -3 * c,
-                                  dt)
-    return P, A, eta, trC
-
-
-def _viscous_tangent(L, M, MFt, Finv, FinvT, eta, deta, dtrC, dt):
-    """∂(2η M F⁻ᵀ)/∂F_kl, shape (..., 2, 2, 2, 2), for the formulas of :func:`nominal_stress_and_tangent`.
-
-    With E_kl the unit matrices (last two axes k, l)::
-
-        ∂L = (E_kl/dt − L E_kl) F⁻¹,   ∂M = sym ∂L + tr(∂L) I,   ∂F⁻ᵀ = −F⁻ᵀ E_lk F⁻ᵀ
-        ∂P_v = 2η (∂M F⁻ᵀ + M ∂F⁻ᵀ) + 2 η′ (∂tr C/∂F_kl) M F⁻ᵀ
-    """
-    # products written out as broadcasts over the axes (..., i, j, k, l)
-    # dL_ijkl = (δ_ik/dt − L_ik) Finv_lj
-    dL = (np.eye(2) / dt - L)[..., :, None, :, None] * FinvT[..., None, :, None, :]
-    dM = 0.5 * (dL + np.swapaxes(dL, -4, -3))
-    tr = dL[..., 0, 0, :, :] + dL[..., 1, 1, :, :]
-    dM[..., 0, 0, :, :] += tr
-    dM[..., 1, 1, :, :] += tr
-    # Σ_m dM_imkl FinvT_mj  −  (M F⁻ᵀ)_il FinvT_kj     (∂F⁻ᵀ_mj/∂F_kl = −FinvT_ml FinvT_kj)
-    term = (dM[..., :, 0, None, :, :] * FinvT[..., 0, None, :, None, None]
-            + dM[..., :, 1, None, :, :] * FinvT[..., 1, None, :, None, None]
-            - MFt[..., :, None, None, :] * Finv[..., None, :, :, None])
-    etab = np.asarray(eta)[..., None, None, None, None]
-    return 2.0 * etab * term + 2.0 * np.asarray(deta)[..., None, None, None, None] * (
-        MFt[..., :, :, None, None] * dtrC[..., None, None, :, :])
-
-
-# --------------------------------------------------------------------------- exact homogeneous states
-
-def homogeneous_creep_rhs(J, G, p_o, W=0.0, Kr=1.0, eta=1.0):
-    """dJ0/dt of homogeneous Kelvin–Voigt creep, 3 η J̇0/J0 = p_o/K_r − G(J0 − J0⁻²) − W/J0.
-
-    Derivation: F0 = λI ⇒ L = (λ̇/λ) I, D0 = (λ̇/λ) I, φ̇/φ = −2λ̇/λ, so
-    P0 = [G(λ − λ⁻⁵) + W λ⁻³ + 6 η λ̇/λ²] I; the rim balance
-    K_r P0 = p_o (1 + u_R/R)/J0 = p_o/λ times λ, with J0 = λ², J̇0/J0 = 2λ̇/λ.
-    ``eta`` may be a callable of tr C = 2 J0 + J0⁻².
-    """
-    e = eta(2 * J + J ** -2) if callable(eta) else eta
-    return J * (p_o / Kr - G * (J - J ** -2) - W / J) / (3.0 * e)
 
 
 # --------------------------------------------------------------------------- results
@@ -646,7 +517,7 @@ class MechanicsSolver:
         g = self.geo
         nc, npt = g.n_cells, g.n_points
         F = self.face_F(x)
-        J = _det(F)
+        J = determinant(F)
         if np.any(J <= 0):
             return None, None
         viscous = loads.dt is not None
@@ -659,7 +530,7 @@ class MechanicsSolver:
         Nb = self.rim_normals
         uR = np.einsum("bi,bi->b", ub, Nb)
         Jb = J[bf]
-        T = self.p_o * (1.0 + uR / self.rim_radius) / Jb
+        T = follower_traction(self.p_o, uR / self.rim_radius, Jb)
         rim = flux[bf] - (self.rim_lengths * T)[:, None] * Nb
         if self.boundary_traction is not None:
             rim -= self.rim_lengths[:, None] * self.boundary_traction
@@ -695,7 +566,7 @@ class MechanicsSolver:
         c = np.zeros((nf + nb, 2, 2, 3))
         c[:nf, :, :, :2] = B
         c[nf:, :, :, :2] = B[bf] + ((self.rim_lengths * T / Jb)[:, None, None, None] * Nb[:, :, None, None]
-                                    * _cof(F[bf])[:, None, :, :])
+                                    * cofactor(F[bf])[:, None, :, :])
         dT_du = (self.rim_lengths * self.p_o / (self.rim_radius * Jb))[:, None] * Nb
         c[nf:, :, :, 2] = -Nb[:, :, None] * dT_du[:, None, :]
         return c
@@ -1077,7 +948,7 @@ class MechanicsSolver:
         u, ub, lam = self._unpack(x)
         M = self._cell_face_mean
         Fc = np.stack([M @ F[:, i, j] for i in range(2) for j in range(2)], axis=1).reshape(-1, 2, 2)
-        J0 = _det(Fc)
+        J0 = determinant(Fc)
         phi = 1.0 / J0
         trC = np.einsum("cij,cij->c", Fc, Fc) + phi ** 2
         if self.law is not None:

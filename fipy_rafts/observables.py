@@ -10,12 +10,15 @@ solver's fields, second order on smooth fields.
 Per snapshot (:func:`snapshot_observables`)
     raft selector    f(φ) = 1 + tanh(χ (φ − φ̄)) ∈ (0, 2)
     raft area        A_raft = ∫ f dA
-    raft viscosity   η̄_raft = (1/A_raft) ∫ f η0 K_r [1 + τ (tr C − 3)] dA,
-                     reported as η̄_raft/η0 (τ = 0 for a Newtonian law)
+    raft viscosity   η̄_raft = (1/A_raft) ∫ f K_r η(tr C) dA with the run's viscosity law
+                     (:func:`state_observables`; any registered law), reported as
+                     η̄_raft/η0 with η0 = η at rest; :func:`snapshot_observables` alone
+                     also takes η0, τ of the strain-sensitive law η0 [1 + τ (tr C − 3)]
     fractions        φ_Lo = A_raft / (2 |Ω|),  φ_Ld = 1 − φ_Lo          [C]
     ranges           min/max/mean of ξ, ζ, φ (means are area averages)
     amounts          ∫ ξ dA, ∫ ζ dA
-    free energy      optional (:func:`free_energy`)
+    free energy      the total ∫ ψ dA: elastic + coupling + double well + gradient
+                     (:func:`free_energy`); NaN for a solver that does not report it
 
 Pattern of one snapshot (:func:`raft_components`, :class:`StructureFactor`)
     raft count, mean area    connected components (shared faces) of the cells
@@ -52,7 +55,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["raft_selector", "snapshot_observables", "free_energy", "SNAPSHOT_COLUMNS",
+from .double_well import double_well_energy
+from .kinetics import thickening
+
+__all__ = ["raft_selector", "snapshot_observables", "state_observables", "free_energy", "SNAPSHOT_COLUMNS",
            "TIME_SERIES_COLUMNS", "peak_time", "time_above", "intervals_above", "TimeSeriesSummary",
            "full_width_half_maximum", "equivalent_duration", "cell_adjacency", "raft_components",
            "StructureFactor", "pattern_observables", "PATTERN_COLUMNS", "MIN_RAFT_FRACTION", "BURST_THRESHOLD",
@@ -205,9 +211,31 @@ def snapshot_observables(cell_areas, xi, zeta, phi, trC, Kr, *, eta0: float, tau
     return {k: out[k] for k in SNAPSHOT_COLUMNS}
 
 
+def state_observables(settings, law, cell_areas, fields: Mapping[str, np.ndarray],
+                      free_energy: float | None = None) -> dict:
+    """:func:`snapshot_observables` of one state of either solver, with the viscosity law's η.
+
+    Parameters
+    ----------
+    settings : the scene's ``[observables]`` section (``raft_threshold``, ``raft_sharpness``)
+    law : :class:`~fipy_rafts.viscosity.ViscosityLaw`
+        Its ``reference`` (η at rest) is the η0 of ``raft_viscosity_ratio``.
+    cell_areas : array_like (n,)
+    fields : mapping with the cell arrays ``xi``, ``zeta``, ``phi``, ``trC``, ``Kr`` and ``eta``
+        (η(tr C) of ``law`` per cell: any registered law is reported as it is)
+    free_energy : float, optional
+        The total free energy (:func:`free_energy`), NaN when not given.
+    """
+    return snapshot_observables(cell_areas, fields["xi"], fields["zeta"], fields["phi"], fields["trC"],
+                                fields["Kr"], eta0=law.reference, tau=0.0, eta=fields["eta"],
+                                raft_threshold=settings.raft_threshold, raft_sharpness=settings.raft_sharpness,
+                                free_energy=free_energy)
+
+
 def free_energy(cell_areas, xi, zeta, phi, trC, *, shear_modulus: float, epsilon: float,
                 couplings: tuple[float, float], initial: tuple[float, float],
-                gamma: float = 0.0, grad_xi_sq=None, grad_zeta_sq=None) -> dict:
+                gamma: float = 0.0, grad_xi_sq=None, grad_zeta_sq=None,
+                gradient_energy: float | None = None) -> dict:
     """Total free energy ∫ ψ dA of a state and its parts (MPa·µm² = pJ).
 
     The energy density whose variations give the model's chemical potentials
@@ -239,6 +267,10 @@ def free_energy(cell_areas, xi, zeta, phi, trC, *, shear_modulus: float, epsilon
     grad_xi_sq, grad_zeta_sq : array_like (n,), optional
         |∇ξ|² and |∇ζ|² per cell, from the solver's gradients.  Without them
         the gradient part is 0 and ``gradient_included`` is False.
+    gradient_energy : float, optional
+        The gradient part ∫ γ/2 Σ_i |∇n_i|² dA computed by the caller (e.g. a solver's discrete
+        form, :meth:`fipy_rafts.species.SpeciesSolver.gradient_energy`); it replaces
+        ``grad_xi_sq``/``grad_zeta_sq``.
 
     Returns
     -------
@@ -248,8 +280,7 @@ def free_energy(cell_areas, xi, zeta, phi, trC, *, shear_modulus: float, epsilon
     """
     areas = np.asarray(cell_areas, dtype=float)
     xi, zeta, phi, trC = (np.asarray(a, dtype=float) for a in (xi, zeta, phi, trC))
-    w_xi, w_zeta = couplings
-    W = w_xi * (xi - initial[0]) + w_zeta * (zeta - initial[1])
+    W = thickening(xi, zeta, *couplings, *initial)
 
     def integral(density):
         return float(np.dot(np.broadcast_to(density, areas.shape), areas))
@@ -257,12 +288,12 @@ def free_energy(cell_areas, xi, zeta, phi, trC, *, shear_modulus: float, epsilon
     parts = {
         "elastic": integral(0.5 * shear_modulus * (trC - 3.0)),
         "coupling": integral(-W * (phi - 1.0)),
-        "double_well": integral((xi ** 2 * (1 - xi) ** 2 + zeta ** 2 * (1 - zeta) ** 2) / (4.0 * epsilon)),
+        "double_well": integral(double_well_energy(xi, epsilon) + double_well_energy(zeta, epsilon)),
     }
-    included = grad_xi_sq is not None or grad_zeta_sq is not None
-    grad = 0.0
+    included = grad_xi_sq is not None or grad_zeta_sq is not None or gradient_energy is not None
+    grad = 0.0 if gradient_energy is None else float(gradient_energy)
     for g in (grad_xi_sq, grad_zeta_sq):
-        if g is not None:
+        if g is not None and gradient_energy is None:
             grad += integral(0.5 * gamma * np.asarray(g, dtype=float))
     parts["gradient"] = grad
     parts["total"] = sum(parts.values())
@@ -628,7 +659,7 @@ class TimeSeriesSummary:
         Needs ``t``, ``xi_mean``, ``xi_max``, ``phi_Lo``, ``raft_viscosity_ratio``
         and ``phi_max``; a missing column gives NaN entries.  ``min_raft_fraction``: the smallest
         φ_Lo at which η̄_raft/η0 counts for ``raft_viscosity_ratio_resolved``; ``rest_phi``: φ_rest
-        of ``max_thickening`` (e.g. 1/J0 of :func:`fipy_rafts.wellmixed.homogeneous_stretch` at
+        of ``max_thickening`` (e.g. 1/J0 of :func:`fipy_rafts.homogeneous.homogeneous_J0` at
         W = 0, K_r = 1), over the samples with t > ``creep_time`` (default: all but t = 0).
         """
         t = np.asarray(series["t"], dtype=float)

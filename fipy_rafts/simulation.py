@@ -16,11 +16,18 @@ import time
 import numpy as np
 
 from .interrupts import Interrupted, deferred_signals, stop_on_signals
+from .ligand import make_ligand
+from .mechanics import MechanicsSolver
 from .mesh import build_mesh
-from .observables import TIME_SERIES_COLUMNS, TimeSeriesSummary, snapshot_observables
+from .observables import (TIME_SERIES_COLUMNS, StructureFactor, TimeSeriesSummary, cell_adjacency, free_energy,
+                          pattern_observables, state_observables)
 from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesWriter,
                      read_checkpoint, read_snapshot, read_timeseries, write_checkpoint, write_snapshot)
-from .stability import check_rest_state
+from .species import SpeciesSolver, initial_cell_xi
+from .stability import GrowthRateLimit, check_rest_state, rest_phi_and_creep_time
+from .stepper import StaggeredStepper, StepController, StepStop
+from .viscosity import make_law
+from .wellmixed import solve_well_mixed
 
 log = logging.getLogger(__name__)
 
@@ -40,27 +47,9 @@ class RunStopped(RuntimeError):
     """The run stopped early; the message is the diagnosis, the last good state is saved."""
 
 
-def _viscosity_terms(scene):
-    v = scene.viscosity
-    tau = v.tau if v.law == "strain-sensitive" else 0.0
-    return v.eta0, tau
-
-
-def rest_state(scene) -> tuple[float, float]:
-    """(φ_rest, creep time) of the scene's membrane: the homogeneous follower equilibrium at W = 0,
-    K_r = 1 (:func:`wellmixed.homogeneous_stretch`) and ten Kelvin–Voigt relaxation times of the
-    linearised homogeneous creep, 3η/(G J0 (1 + 2/J0³)) with η at the rest state."""
-    from .viscosity import make_law
-    from .wellmixed import homogeneous_stretch
-    P = scene.parameters
-    J0 = homogeneous_stretch(P.shear_modulus, P.outer_pressure)
-    eta = float(make_law(scene.viscosity).value(2 * J0 + J0 ** -2))
-    return 1.0 / J0, 10 * 3 * eta / (P.shear_modulus * J0 * (1 + 2 / J0 ** 3))
-
-
 def _summary(series, scene) -> dict:
     obs = scene.observables
-    rest_phi, creep_time = rest_state(scene)
+    rest_phi, creep_time = rest_phi_and_creep_time(scene)
     s = TimeSeriesSummary.from_series(series, obs.lifespan_threshold, min_raft_fraction=obs.min_raft_fraction,
                                       rest_phi=rest_phi, creep_time=creep_time).to_dict()
     return {k: v for k, v in s.items() if not isinstance(v, (list, tuple))}
@@ -81,18 +70,18 @@ def _well_mixed_session(scene, run: RunDirectory, wall0: float) -> dict:
 
 
 def _run_well_mixed(scene, run: RunDirectory) -> dict:
-    from .wellmixed import solve_well_mixed
-
     result = solve_well_mixed(scene)
-    eta0, tau = _viscosity_terms(scene)
-    obs = scene.observables
+    law = make_law(scene.viscosity)
+    P, ic = scene.parameters, scene.initial
     area = np.array([math.pi * scene.mesh.radius ** 2])
     writer = TimeSeriesWriter(run.timeseries_path, TIME_SERIES_COLUMNS)
     dts = np.diff(result.t, prepend=0.0)
     for i in range(len(result.t)):
-        row = snapshot_observables(area, result.xi[i], result.zeta[i], result.phi[i], result.trC[i],
-                                   result.Kr[i], eta0=eta0, tau=tau, raft_threshold=obs.raft_threshold,
-                                   raft_sharpness=obs.raft_sharpness)
+        state = {k: getattr(result, k)[i] for k in ("xi", "zeta", "phi", "trC", "Kr", "eta")}
+        energy = free_energy(area, state["xi"], state["zeta"], state["phi"], state["trC"],
+                             shear_modulus=P.shear_modulus, epsilon=P.epsilon, couplings=P.couplings,
+                             initial=(ic.xi, ic.zeta), gradient_energy=0.0)["total"]
+        row = state_observables(scene.observables, law, area, state, free_energy=energy)
         row.update(t=result.t[i], dt=dts[i])
         writer.write(row)
     writer.close()
@@ -136,11 +125,6 @@ class Simulation:
 
     # ---------------------------------------------------------- initialise
     def initialise(self, restart: bool = False):
-        from .ligand import make_ligand
-        from .mesh import build_mesh
-        from .species import SpeciesSolver, initial_cell_xi
-        from .stepper import StaggeredStepper, StepController
-        from .viscosity import make_law
 
         sc = self.scene
         P = sc.parameters
@@ -165,7 +149,6 @@ class Simulation:
             mode = "none"
             log.info("species-only scene: no mechanics (phi = 1)")
         elif mode != "local-linear":
-            from .mechanics import MechanicsSolver
             mechanics = MechanicsSolver(mesh, P.shear_modulus, P.outer_pressure, self.law,
                                         radius=None, tolerance=sc.solver.newton_tolerance,
                                         max_iterations=sc.solver.newton_max_iterations,
@@ -189,7 +172,6 @@ class Simulation:
         self.growth_limit = None
         limit = None
         if T.adaptive and T.growth_limit > 0:
-            from .stability import GrowthRateLimit
             self.growth_limit = GrowthRateLimit(P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
                                                 viscosity=self.law.reference if mode != "none" else 0.0,
                                                 factor=T.growth_limit, centers=mesh.cell_centers)
@@ -333,7 +315,6 @@ class Simulation:
 
     def step(self):
         """Take one accepted step (the controller retries rejected ones); raises RunStopped on failure."""
-        from .stepper import StepStop
 
         T = self.scene.time
         target = self.snapshot_times[self.next_snapshot] if self.next_snapshot < len(self.snapshot_times) else T.end
@@ -372,18 +353,21 @@ class Simulation:
         f["alpha"] = np.broadcast_to(np.asarray(self.ligand.alpha(self.t), dtype=float), f["xi"].shape).copy()
         return f
 
+    def free_energy(self, fields=None) -> float:
+        """The total free energy ∫ ψ dA of the state (elastic + coupling + double well + gradient,
+        :func:`~fipy_rafts.observables.free_energy`; the gradient part in the species solver's
+        discrete form), MPa·µm²."""
+        f = self.fields() if fields is None else fields
+        P, ic = self.scene.parameters, self.scene.initial
+        return free_energy(self.mesh.cell_areas, f["xi"], f["zeta"], f["phi"], f["trC"],
+                           shear_modulus=P.shear_modulus, epsilon=P.epsilon, couplings=P.couplings,
+                           initial=(ic.xi, ic.zeta), gradient_energy=self.species.gradient_energy())["total"]
+
     def observe(self, dt, info):
         t0 = time.perf_counter()
         f = self.fields()
-        eta0, tau = _viscosity_terms(self.scene)
-        obs = self.scene.observables
-        try:
-            fe = self.species.diagnostics(f["phi"]).get("free_energy_total")
-        except AttributeError:
-            fe = None
-        row = snapshot_observables(self.mesh.cell_areas, f["xi"], f["zeta"], f["phi"], f["trC"], f["Kr"],
-                                   eta0=eta0, tau=tau, raft_threshold=obs.raft_threshold,
-                                   raft_sharpness=obs.raft_sharpness, free_energy=fe)
+        row = state_observables(self.scene.observables, self.law, self.mesh.cell_areas, f,
+                                free_energy=self.free_energy(f))
         row.update(t=self.t, dt=dt, sweeps=info.sweeps if info else 0,
                    mechanics_iterations=info.mechanics_iterations if info else 0,
                    rejected=self.rejected_since_last, error_estimate=getattr(self, "last_err", 0.0),
@@ -419,7 +403,6 @@ class Simulation:
     def pattern(self, fields=None) -> dict:
         """Raft count, mean raft area and the dominant wavelength of ξ now
         (:func:`observables.pattern_observables`; the mesh operators are built at the first call)."""
-        from .observables import StructureFactor, cell_adjacency, pattern_observables
         if self._pattern_tools is None:
             m = self.mesh
             self._pattern_tools = (cell_adjacency(m.cell_faces),

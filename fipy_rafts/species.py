@@ -128,159 +128,27 @@ adaptive steps, and the free energy after every step, for validation against com
 """
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 
 import numpy as np
-from scipy.sparse.linalg import splu
 from fipy import CellVariable, DiffusionTerm, FaceVariable, ImplicitSourceTerm, TransientTerm, Variable
-from fipy.solvers.scipy import LinearGMRESSolver, LinearLUSolver
 from fipy.tools import numerix
 
 from .bdf import BDFStep, bdf_step
-from .kinetics import remodelling_jacobian
+from .double_well import DoubleWell
+from .kinetics import remodelling_jacobian, thickening
+from .linear_solvers import SolverFailure, make_linear_solver
 from .pair_system import PairCoefficients, PairSolveError, PairSystem
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DoubleWell", "SpeciesSolver", "initial_cell_xi", "CahnHilliard", "SCHEMES", "LINEAR_SOLVERS",
-           "ASSEMBLIES", "make_linear_solver", "discrete_gradient_energy", "SolverFailure", "ConvergenceError"]
+__all__ = ["SpeciesSolver", "initial_cell_xi", "CahnHilliard", "SCHEMES", "ASSEMBLIES", "discrete_gradient_energy",
+           "ConvergenceError"]
 
 SCHEMES = ("convex-split", "stabilized", "explicit")
-LINEAR_SOLVERS = ("lu", "gmres")
 #: "fast": fixed-pattern assembly and nested-dissection LU (pair_system); "fipy": FiPy's own sweep
 ASSEMBLIES = ("fast", "fipy")
-
-
-class SolverFailure(RuntimeError):
-    """A linear solve did not converge (Krylov) or produced non-finite values."""
-
-
-# ---------------------------------------------------------------- double well
-@dataclasses.dataclass(frozen=True)
-class DoubleWell:
-    r"""The quartic double well :math:`f(n) = h (n-a)^2 (b-n)^2` and its convex/concave split.
-
-    Parameters
-    ----------
-    height : float
-        h (energy density).  The paper's well is :meth:`from_epsilon`: h = 1/(4ε).
-    low, high : float
-        The minima a < b.
-    """
-
-    height: float
-    low: float = 0.0
-    high: float = 1.0
-
-    @classmethod
-    def from_epsilon(cls, epsilon: float) -> "DoubleWell":
-        """The paper's f = n²(1 − n)²/(4ε), f′ = n(1 − n)(1 − 2n)/(2ε)."""
-        return cls(1.0 / (4.0 * epsilon), 0.0, 1.0)
-
-    @property
-    def centre(self) -> float:
-        return 0.5 * (self.low + self.high)
-
-    @property
-    def half_width(self) -> float:
-        return 0.5 * (self.high - self.low)
-
-    @property
-    def max_concave_curvature(self) -> float:
-        """|min f″| = 4 h d², at the centre of the well."""
-        return 4.0 * self.height * self.half_width ** 2
-
-    def energy(self, n):
-        return self.height * (n - self.low) ** 2 * (self.high - n) ** 2
-
-    def derivative(self, n):
-        m = n - self.centre
-        return 4.0 * self.height * m * (m * m - self.half_width ** 2)
-
-    def curvature(self, n):
-        m = n - self.centre
-        return 4.0 * self.height * (3.0 * m * m - self.half_width ** 2)
-
-    def convex_derivative(self, n):
-        m = n - self.centre
-        return 4.0 * self.height * m * m * m
-
-    def convex_curvature(self, n):
-        m = n - self.centre
-        return 12.0 * self.height * m * m
-
-    def concave_derivative(self, n):
-        return -4.0 * self.height * self.half_width ** 2 * (n - self.centre)
-
-
-# ---------------------------------------------------------------- linear solvers
-class _TimedLU(LinearLUSolver):
-    """scipy sparse LU that always solves, with one step of iterative refinement, and times it.
-
-    FiPy's own ``LinearLUSolver._solve_`` first checks the residual of the initial guess against
-    ``tolerance`` (default 1e-5) times a scale and returns the guess *unsolved* when it passes; inside
-    Newton/coupling sweeps the guess is the previous iterate, so the default LU silently leaves
-    relative errors ~1e-6 (measured here: 1.6e-7 in ξ after one step).  This override factorises
-    and solves every time.
-    """
-
-    solve_seconds = 0.0
-
-    def _solve_(self, L, x, b):
-        t0 = time.perf_counter()
-        try:
-            maxdiag = float(np.max(np.abs(L.diagonal())))
-            A = (L * (1.0 / maxdiag)).asformat("csc")
-            rhs = b * (1.0 / maxdiag)
-            lu = splu(A, diag_pivot_thresh=1.0, relax=1, panel_size=10, permc_spec=3)
-            x = lu.solve(rhs)
-            x = x + lu.solve(rhs - A @ x)
-            if not np.all(np.isfinite(x)):
-                raise SolverFailure("LU produced non-finite values")
-            return x
-        finally:
-            self.solve_seconds += time.perf_counter() - t0
-
-
-class _TimedGMRES(LinearGMRESSolver):
-    """scipy GMRES (criterion "initial"); raises :class:`SolverFailure` when it does not converge."""
-
-    solve_seconds = 0.0
-
-    def _solve_(self, L, x, b):
-        t0 = time.perf_counter()
-        try:
-            x = super()._solve_(L, x, b)
-        finally:
-            self.solve_seconds += time.perf_counter() - t0
-        conv = getattr(self, "convergence", None)
-        if conv is not None and getattr(conv, "status_code", 0) != 0:
-            raise SolverFailure(f"GMRES did not converge: {conv}")
-        return x
-
-
-def make_linear_solver(kind: str = "lu", tolerance: float = 1e-13, iterations: int = 500):
-    """The linear solver of one (n, ψ) pair.
-
-    Parameters
-    ----------
-    kind : {"lu", "gmres"}
-        ``"lu"``: scipy sparse LU, solved every time (default; :class:`_TimedLU`).
-        ``"gmres"``: scipy GMRES with a Jacobi preconditioner, ``criterion="RHS"`` (residual ≤
-        ``tolerance`` ‖b‖; the "initial" criterion cannot be met once the sweeps have converged) and
-        a convergence check that raises :class:`SolverFailure`.  Measured: it agrees with LU to
-        2e-10 for Δt = 1e-6 s and fails (raises) for Δt = 1e-3 s on a 400-cell disk; it is not
-        competitive on these saddle-point systems and is offered for experiments only.
-    """
-    if kind == "lu":
-        return _TimedLU()
-    if kind == "gmres":
-        from fipy.solvers.scipy.preconditioners import JacobiPreconditioner
-        return _TimedGMRES(tolerance=tolerance, criterion="RHS", iterations=iterations,
-                           precon=JacobiPreconditioner())
-    raise ValueError(f"linear_solver: {kind!r} is not one of {', '.join(LINEAR_SOLVERS)}")
 
 
 # ---------------------------------------------------------------- discrete energy helpers
@@ -865,17 +733,19 @@ class SpeciesSolver:
 
     def thickening_source(self) -> np.ndarray:
         """W = Σ_i w_i (n_i − n_i⁰) at the cells (for the mechanics)."""
-        w_xi, w_zeta = self.couplings
-        return (w_xi * (np.asarray(self.xi.value) - self.reference[0])
-                + w_zeta * (np.asarray(self.zeta.value) - self.reference[1]))
+        return thickening(np.asarray(self.xi.value), np.asarray(self.zeta.value), *self.couplings, *self.reference)
+
+    def gradient_energy(self) -> float:
+        """∫ γ/2 (|∇ξ|² + |∇ζ|²) dA in the discrete two-point form (:func:`discrete_gradient_energy`), MPa·µm²."""
+        return sum(discrete_gradient_energy(self.fmesh, np.asarray(v.value), self.gradient) for v in (self.xi, self.zeta))
 
     def free_energy(self, phi=1.0) -> dict:
-        """Chemical, gradient, coupling and total free energy (module docstring), MPa·µm²."""
+        """Chemical, gradient, coupling and total free energy (module docstring; no elastic part), MPa·µm²."""
         phi = _cell_array(phi, self.n_cells, "phi")
         fields = [np.asarray(self.xi.value), np.asarray(self.zeta.value)]
         a = self.cell_areas
         chem = sum(float(a @ self.well.energy(v)) for v in fields)
-        grad = sum(discrete_gradient_energy(self.fmesh, v, self.gradient) for v in fields)
+        grad = self.gradient_energy()
         w = self.couplings
         coup = -float(a @ ((phi - 1.0) * sum(w[i] * (fields[i] - self.reference[i]) for i in range(2))))
         return {"free_energy_chemical": chem, "free_energy_gradient": grad,

@@ -11,7 +11,7 @@ so with A_ij(s) = f″(n_i) δ_ij − w_i w_j / (4 G̃) the chemical potentials 
 
 where K_r′ = ∂K_r/∂ξ = ∂K_r/∂ζ, μ⁰_i = f′(n_i) − w_i (φ⁰ − 1) is the base
 chemical potential with φ⁰ the homogeneous state of the base (outer pressure
-and W = Σ w_i (n_i − n_i⁰) included, :func:`wellmixed.homogeneous_stretch`), and m = 1
+and W = Σ w_i (n_i − n_i⁰) included, :func:`homogeneous.homogeneous_J0`), and m = 1
 keeps the remodelling ("morphotaxis") part of the flux (model guide §6; the
 relation without it: ``morphotaxis=False``).  Reactions (rates ~1e-3 s⁻¹) are
 left out: they are 10⁴–10⁷ times slower than the pattern-forming modes.
@@ -28,19 +28,19 @@ wavelength means the pattern (and any result) is set by the mesh.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 
-from .kinetics import (double_well_curvature, double_well_derivative, remodelling_jacobian,
+from .double_well import double_well_curvature, double_well_derivative
+from .kinetics import (remodelling_jacobian, thickening,
                        remodelling_jacobian_derivative)
 from .scene import SceneError
 from .viscosity import make_law
-from .wellmixed import homogeneous_stretch
+from .homogeneous import homogeneous_J0
 
 __all__ = ["growth_matrix", "growth_rate", "fastest_mode", "analyze_scene", "format_report", "rest_state",
-           "check_rest_state", "MIN_REST_STRETCH",
+           "check_rest_state", "rest_phi_and_creep_time", "MIN_REST_STRETCH",
            "MIN_CELLS_PER_WAVELENGTH", "GrowthRateLimit", "LINEAR_GRADIENT_LIMIT"]
 
 #: cells per fastest wavelength below which the analysis warns
@@ -65,8 +65,8 @@ def growth_matrix(physics, xi, zeta, k, *, xi0, zeta0, effective_shear=None, mor
     eps, gam = physics.epsilon, physics.gamma
     kr = remodelling_jacobian(xi, zeta, physics.density_ratio, xi0, zeta0)
     dkr = remodelling_jacobian_derivative(xi, zeta, physics.density_ratio, xi0, zeta0)
-    W0 = w[0] * (xi - xi0) + w[1] * (zeta - zeta0)
-    phi0 = 1.0 / homogeneous_stretch(G, physics.outer_pressure, W0, kr)
+    W0 = thickening(xi, zeta, w[0], w[1], xi0, zeta0)
+    phi0 = 1.0 / homogeneous_J0(G, physics.outer_pressure, W0, kr)
     mu0 = double_well_derivative(n, eps) - w * (phi0 - 1.0)
     k2 = k[..., None, None] ** 2
     Gt = np.broadcast_to(Gt, k.shape)[..., None, None]
@@ -139,12 +139,22 @@ def rest_state(physics) -> dict:
     and ``usable`` (φ0 >= :data:`MIN_REST_STRETCH`)."""
     G, p_o = physics.shear_modulus, physics.outer_pressure
     try:
-        J0 = homogeneous_stretch(G, p_o)
+        J0 = homogeneous_J0(G, p_o)
     except (ValueError, np.linalg.LinAlgError):
         J0 = math.nan
     phi0 = 1.0 / J0
     return {"outer_pressure_MPa": p_o, "J0": J0, "phi0": phi0, "usable": bool(phi0 >= MIN_REST_STRETCH),
             "max_outer_pressure_MPa": G * (1 / MIN_REST_STRETCH - MIN_REST_STRETCH ** 2)}
+
+
+def rest_phi_and_creep_time(scene) -> tuple[float, float]:
+    """(φ_rest, creep time) of the scene's membrane: the homogeneous follower equilibrium at W = 0,
+    K_r = 1 (:func:`~fipy_rafts.homogeneous.homogeneous_J0`) and ten Kelvin–Voigt relaxation times of the
+    linearised homogeneous creep, 3η/(G J0 (1 + 2/J0³)) with η at the rest state."""
+    P = scene.parameters
+    J0 = homogeneous_J0(P.shear_modulus, P.outer_pressure)
+    eta = float(make_law(scene.viscosity).value(2 * J0 + J0 ** -2))
+    return 1.0 / J0, 10 * 3 * eta / (P.shear_modulus * J0 * (1 + 2 / J0 ** 3))
 
 
 def check_rest_state(scene):

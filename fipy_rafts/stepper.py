@@ -97,14 +97,55 @@ class StepStop(RuntimeError):
 
 @dataclasses.dataclass
 class StepInfo:
-    """What one accepted staggered step did."""
+    """What one time step of either solver did (the staggered stepper's and the monolithic baseline's).
+
+    Attributes
+    ----------
+    dt : float
+        The step.
+    converged : bool
+        The step's nonlinear iteration met its tolerance.
+    residuals : list of float
+        Staggered: the coupling-sweep residuals; monolithic: the scaled residual merit at every
+        Newton iterate (the last entry at the accepted state).
+    order : int
+        BDF order of the step.
+    sweeps : int
+        Coupling sweeps (staggered; 0 for the monolithic baseline).
+    mechanics_iterations : int
+        Mechanics Newton corrections over the sweeps (staggered).
+    mechanics_mode : str
+        "viscous", "quasi-static", "local-linear" or "none" (staggered).
+    t : float
+        Time at the end of the step (monolithic).
+    iterations : int
+        Newton iterations (monolithic).
+    raw_residuals, updates, damping : list of float
+        Plain 2-norms of the residual vector, scaled update norms and line-search factors (monolithic).
+    multipliers : array or None
+        Lagrange multipliers of the rigid-mode constraints (monolithic).
+    seconds, linear_seconds, assembly_seconds : float
+        Wall time of the step, of which in factorisations/solves and in assembly (monolithic).
+    message : str
+        Why the step failed ("" if it converged).
+    """
     dt: float
-    sweeps: int
-    residuals: list
-    mechanics_iterations: int
-    mechanics_mode: str
     converged: bool
+    residuals: list = dataclasses.field(default_factory=list)
     order: int = 1
+    sweeps: int = 0
+    mechanics_iterations: int = 0
+    mechanics_mode: str = ""
+    t: float = float("nan")
+    iterations: int = 0
+    raw_residuals: list = dataclasses.field(default_factory=list)
+    updates: list = dataclasses.field(default_factory=list)
+    damping: list = dataclasses.field(default_factory=list)
+    multipliers: object = None
+    seconds: float = 0.0
+    linear_seconds: float = 0.0
+    assembly_seconds: float = 0.0
+    message: str = ""
 
 
 @dataclasses.dataclass
@@ -483,7 +524,7 @@ class StaggeredStepper:
                                   "species", residuals)
             if mode == "none":
                 self._trial = (n_now, phi_x, self.u, None)
-                return StepInfo(dt, 1, [], 0, mode, True, bdf.order)
+                return StepInfo(dt=dt, converged=True, sweeps=1, mechanics_mode=mode, order=bdf.order)
             t0 = time.perf_counter()
             W = self.species.thickening_source()
             Kr = self.species.kr()
@@ -507,7 +548,8 @@ class StaggeredStepper:
             n_prev = n_now
             if r_phi <= self.tol and (r_n <= self.tol or r_phi <= 1e-3 * self.tol):
                 self._trial = (n_now, phi_h, result.u if result is not None else self.u, result)
-                return StepInfo(dt, sweep, residuals, mech_iters, mode, True, bdf.order)
+                return StepInfo(dt=dt, converged=True, residuals=residuals, order=bdf.order, sweeps=sweep,
+                                mechanics_iterations=mech_iters, mechanics_mode=mode)
             recent = [r for r, _ in residuals[-2 * STALL_SWEEPS:]]
             if sweep >= 2 * STALL_SWEEPS and min(recent[STALL_SWEEPS:]) > 0.5 * min(recent[:STALL_SWEEPS]):
                 hist = ", ".join(f"{a:.2e}" for a, _ in residuals)

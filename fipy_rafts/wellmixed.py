@@ -14,7 +14,7 @@ rim (J0 = λ², φ = 1/J0, D0 − (φ̇/φ) I = 3 (λ̇/λ) I = (3/2) (J̇0/J0) 
 
 with η = η(tr C), tr C = 2 J0 + J0⁻².  Without viscosity (or when the
 relaxation time η/(3G) is negligible) this is the algebraic balance solved by
-:func:`homogeneous_stretch`; otherwise an ODE in J0 with J0(0) = 1 (u = 0).
+:func:`~fipy_rafts.homogeneous.homogeneous_J0`; otherwise an ODE in J0 with J0(0) = 1 (u = 0).
 
 The ODE system is integrated with scipy's ``Radau`` (stiff: the mechanical
 relaxation time ranges from 1e-10 s to > 100 s) at tight tolerances, with the
@@ -29,51 +29,14 @@ import time as _time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .kinetics import reaction_xi, reaction_zeta, remodelling_jacobian
+from .homogeneous import creep_rate, homogeneous_J0
+from .kinetics import reaction_xi, reaction_zeta, remodelling_jacobian, thickening
 from .ligand import make_ligand
 from .viscosity import make_law
 
 log = logging.getLogger(__name__)
 
-__all__ = ["homogeneous_stretch", "homogeneous_residual", "creep_rate", "WellMixedResult",
-           "solve_well_mixed", "thickening_source"]
-
-
-def homogeneous_residual(J0, G, p_o, W=0.0, Kr=1.0):
-    """h(J0) = G (J0 − J0⁻²) + W/J0 − p_o/K_r (zero at the elastic homogeneous state)."""
-    return G * (J0 - J0 ** -2) + W / J0 - p_o / Kr
-
-
-def homogeneous_stretch(G, p_o, W=0.0, Kr=1.0) -> float:
-    """Root J0 of G (J0 − J0⁻²) + W/J0 = p_o/K_r (model guide §9).
-
-    Multiplying by J0² gives the cubic G J0³ − (p_o/K_r) J0² + W J0 − G = 0.
-    Of its positive real roots the stable one (h′(J0) > 0) closest to the
-    rest state J0 = 1 is returned.  E = 5 MPa, p_o = 0.8 MPa, W = 0 gives
-    J0 ≈ 1.19, φ ≈ 0.84.
-    """
-    roots = np.roots([G, -p_o / Kr, W, -G])
-    real = roots[(np.abs(roots.imag) < 1e-12 * np.abs(roots)) & (roots.real > 0)].real
-    stable = [r for r in real if G * (1 + 2 * r ** -3) - W / r ** 2 > 0]
-    if not stable:
-        raise ValueError(f"no stable homogeneous state for G={G}, p_o={p_o}, W={W}, K_r={Kr}")
-    J = min(stable, key=lambda r: abs(r - 1.0))
-    # polish with Newton on h (roots() is accurate to ~1e-15 relative, this keeps it so)
-    for _ in range(3):
-        h = homogeneous_residual(J, G, p_o, W, Kr)
-        J -= h / (G * (1 + 2 * J ** -3) - W / J ** 2)
-    return float(J)
-
-
-def creep_rate(J0, G, p_o, W, Kr, eta):
-    """J̇0 of the homogeneous Kelvin–Voigt balance: J0 (p_o/K_r − G(J0 − J0⁻²) − W/J0) / (3η)."""
-    return J0 * (p_o / Kr - G * (J0 - J0 ** -2) - W / J0) / (3.0 * eta)
-
-
-def thickening_source(xi, zeta, physics, xi0, zeta0):
-    """W = w_ξ (ξ − ξ⁰) + w_ζ (ζ − ζ⁰) with the scene's effective couplings."""
-    w_xi, w_zeta = physics.couplings
-    return w_xi * (xi - xi0) + w_zeta * (zeta - zeta0)
+__all__ = ["WellMixedResult", "solve_well_mixed"]
 
 
 @dataclasses.dataclass
@@ -138,7 +101,7 @@ def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=No
         if not viscous:
             return [dxi, dzeta]
         J = y[2]
-        W = thickening_source(xi, zeta, P, ic.xi, ic.zeta)
+        W = thickening(xi, zeta, *P.couplings, ic.xi, ic.zeta)
         eta = float(law.value(2 * J + J ** -2))
         return [dxi, dzeta, creep_rate(J, G, p_o, W, kr(xi, zeta), eta)]
 
@@ -161,11 +124,11 @@ def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=No
     Y = np.concatenate(ys, axis=1)
     xi, zeta = Y[0], Y[1]
     Kr = kr(xi, zeta)
-    W = thickening_source(xi, zeta, P, ic.xi, ic.zeta)
+    W = thickening(xi, zeta, *P.couplings, ic.xi, ic.zeta)
     if viscous:
         J0 = Y[2]
     else:
-        J0 = np.array([homogeneous_stretch(G, p_o, w, k) for w, k in zip(W, Kr)])
+        J0 = np.array([homogeneous_J0(G, p_o, w, k) for w, k in zip(W, Kr)])
     trC = 2 * J0 + J0 ** -2
     return WellMixedResult(t=t, xi=xi, zeta=zeta, J0=J0, phi=1 / J0, trC=trC, eta=law.value(trC), Kr=Kr,
                            alpha=source.amplitude(t), viscous=viscous,

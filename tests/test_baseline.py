@@ -10,8 +10,9 @@ import pytest
 from fipy_rafts import kinetics
 from fipy_rafts.bdf import bdf_step
 from fipy_rafts.baseline.verification import mms_errors, time_series_errors
-from fipy_rafts.baseline import (LinearSolverOptions, MonolithicSolver, homogeneous_J0, homogeneous_curve,
-                                 run_monolithic)
+from fipy_rafts.homogeneous import homogeneous_J0
+from fipy_rafts.baseline import LinearSolverOptions, MonolithicSolver, homogeneous_curve
+from fipy_rafts.compare import run_monolithic
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.scene import scene_from_dict
 from fipy_rafts.stepper import StepFailure, StepStop
@@ -282,19 +283,20 @@ def test_conservation_without_reactions(coarse_mesh):
 
 
 def test_run_monolithic_and_cell_fields(coarse_mesh):
-    """run_monolithic with adaptive steps returns cell fields in FiPy cell order; state round trip;
-    linear-solver variants agree."""
+    """run_monolithic with adaptive steps returns cell fields in FiPy cell order and the observables;
+    state round trip; linear-solver variants agree."""
     sc = scene_from_dict({"ligand": {"pattern": "uniform"}, "time": {"dt_initial": 5.0, "tolerance": 1e-2}})
-    run = run_monolithic(sc, mesh=coarse_mesh, times=[20.0, 40.0])
-    assert np.allclose(run.times, [0.0, 20.0, 40.0])
-    c = run.fields[-1]
+    run = run_monolithic(sc, coarse_mesh, [0.0, 20.0, 40.0])
+    assert sorted(run.fields) == [0.0, 20.0, 40.0] and run.status == "ok"
+    c = run.fields[40.0]
     assert set(c) >= {"xi", "zeta", "phi", "J0", "trC", "eta", "Kr", "area"}
     assert all(len(v) == coarse_mesh.n_cells for v in c.values())
     assert np.allclose(c["phi"] * c["J0"], 1.0)
     assert np.allclose(c["area"], coarse_mesh.cell_areas)
     ref = homogeneous_curve(sc, [40.0])
-    assert abs(run.series("xi")[-1] - ref["xi"][0]) < 5e-3
-    s = run.solver
+    assert run.series["t"][-1] == pytest.approx(40.0) and abs(run.series["xi_mean"][-1] - ref["xi"][0]) < 5e-3
+    s = MonolithicSolver(coarse_mesh, sc)
+    s.advance(20.0)
     st = s.state()
     a = s.step(1.0)
     s.set_state(st)

@@ -14,8 +14,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg.norm)
 
 from fipy_rafts.mesh import MeshSpec, build_mesh
-from fipy_rafts.mechanics import (MechanicsError, MechanicsSolver, homogeneous_creep_rhs, homogeneous_stretch,
-                                  nominal_stress, nominal_stress_and_tangent)
+from fipy_rafts.constitutive import nominal_stress, nominal_stress_and_tangent
+from fipy_rafts.homogeneous import creep_rate, homogeneous_J0
+from fipy_rafts.mechanics import MechanicsError, MechanicsSolver
 from fipy_rafts.sparse_direct import pardiso_available
 from fipy_rafts.viscosity import Newtonian, StrainSensitive
 
@@ -386,7 +387,7 @@ def test_block_product_pattern_random():
 ])
 def test_homogeneous_follower_state(mesh_coarse, E, p_o, W, Kr):
     G = E / 3.0
-    J_exact = homogeneous_stretch(G, p_o, W, Kr)
+    J_exact = homogeneous_J0(G, p_o, W, Kr)
     assert abs(G * (J_exact - J_exact ** -2) + W / J_exact - p_o / Kr) < 1e-13
     solver = MechanicsSolver(mesh_coarse, G, p_o)
     res = solver.solve(np.full(mesh_coarse.n_cells, W), np.full(mesh_coarse.n_cells, Kr))
@@ -400,7 +401,7 @@ def test_homogeneous_follower_state(mesh_coarse, E, p_o, W, Kr):
 
 
 def test_homogeneous_stretch_paper_example():
-    J = homogeneous_stretch(5.0 / 3.0, 0.8, 0.0, 1.0)
+    J = homogeneous_J0(5.0 / 3.0, 0.8, 0.0, 1.0)
     assert abs(1.0 / J - 0.84) < 0.005
 
 
@@ -429,12 +430,12 @@ def test_homogeneous_creep(mesh_coarse, law):
 
     G, p_o, W = 5.0 / 3.0, 0.8, 0.3
     eta = law.value if law.strain_dependent else law.eta0
-    J_inf = homogeneous_stretch(G, p_o, W)
+    J_inf = homogeneous_J0(G, p_o, W)
     relax = 3 * law.reference / (G * 3 - W)       # ≈ relaxation time at rest
     t_end = relax
     solver = MechanicsSolver(mesh_coarse, G, p_o, law)
     n = mesh_coarse.n_cells
-    ode = solve_ivp(lambda t, J: homogeneous_creep_rhs(J, G, p_o, W, 1.0, eta), (0, t_end), [1.0],
+    ode = solve_ivp(lambda t, J: creep_rate(J, G, p_o, W, 1.0, eta), (0, t_end), [1.0],
                     method="Radau", rtol=1e-12, atol=1e-14, dense_output=True)
     errors = []
     fv = {}
@@ -446,7 +447,7 @@ def test_homogeneous_creep(mesh_coarse, law):
         J_be, Jn = [], 1.0
         for _ in range(steps):
             lam_old = np.sqrt(Jn)
-            Jn = brentq(lambda J: 2 * (np.sqrt(J) - lam_old) / np.sqrt(J) - dt * homogeneous_creep_rhs(
+            Jn = brentq(lambda J: 2 * (np.sqrt(J) - lam_old) / np.sqrt(J) - dt * creep_rate(
                 J, G, p_o, W, 1.0, eta) / J, 0.2, 5.0, xtol=1e-15)
             J_be.append(Jn)
         assert np.max(np.abs(J_fv - np.array(J_be))) <= 1e-8     # the Newton tolerance

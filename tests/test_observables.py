@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from fipy_rafts.kinetics import double_well_derivative, double_well_energy
+from fipy_rafts.double_well import double_well_derivative, double_well_energy
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.observables import (PATTERN_COLUMNS, SNAPSHOT_COLUMNS, TIME_SERIES_COLUMNS, StructureFactor,
                                     TimeSeriesSummary, cell_adjacency, equivalent_duration, free_energy,

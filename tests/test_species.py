@@ -20,7 +20,9 @@ from fipy_rafts import MeshSpec, build_mesh
 from fipy_rafts.kinetics import remodelling_jacobian
 from fipy_rafts.ligand import make_ligand
 from fipy_rafts.scene import LigandConfig, Physics
-from fipy_rafts.species import CahnHilliard, ConvergenceError, DoubleWell, SolverFailure, SpeciesSolver
+from fipy_rafts.double_well import DoubleWell
+from fipy_rafts.linear_solvers import SolverFailure
+from fipy_rafts.species import CahnHilliard, ConvergenceError, SpeciesSolver
 
 J1_ZERO_1 = 3.831705970207512      # first zero of J1 = first nonzero zero of J0'
 J1_ZERO_2 = 7.015586669815619      # second zero of J1

@@ -7,7 +7,8 @@ from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.output import RunDirectory
 from fipy_rafts.scene import scene_from_dict
 from fipy_rafts.simulation import RunStopped, Simulation, run_scene
-from fipy_rafts.wellmixed import homogeneous_stretch, solve_well_mixed
+from fipy_rafts.homogeneous import homogeneous_J0
+from fipy_rafts.wellmixed import solve_well_mixed
 
 
 def small_scene(**sections):
@@ -150,7 +151,7 @@ def test_hard_cases_complete_with_the_right_mechanics(overrides, mechanics):
         w_xi, w_zeta = P.couplings
         W = w_xi * (f["xi"] - ic.xi) + w_zeta * (f["zeta"] - ic.zeta)
         Kr = remodelling_jacobian(f["xi"], f["zeta"], P.density_ratio, ic.xi, ic.zeta)
-        phi = [1 / homogeneous_stretch(P.shear_modulus, P.outer_pressure, w, k) for w, k in zip(W, Kr)]
+        phi = [1 / homogeneous_J0(P.shear_modulus, P.outer_pressure, w, k) for w, k in zip(W, Kr)]
         np.testing.assert_allclose(f["phi"], phi, atol=1e-5)
     else:
         ode = solve_well_mixed(scene.replace(scene={"model": "well-mixed"}), t_eval=[0.0, scene.time.end])

@@ -18,7 +18,8 @@ from fipy_rafts import MeshSpec, build_mesh
 from fipy_rafts.bdf import bdf_step
 from fipy_rafts.scene import Physics, scene_from_dict
 from fipy_rafts.simulation import Simulation
-from fipy_rafts.species import CahnHilliard, DoubleWell, SpeciesSolver, _TwoPointOperator
+from fipy_rafts.double_well import DoubleWell
+from fipy_rafts.species import CahnHilliard, SpeciesSolver, _TwoPointOperator
 from fipy_rafts.wellmixed import solve_well_mixed
 
 rate = 2.0            # the declared order of BDF2

@@ -5,12 +5,13 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from fipy_rafts.scene import scene_from_dict
-from fipy_rafts.wellmixed import homogeneous_stretch, solve_well_mixed
+from fipy_rafts.homogeneous import homogeneous_J0
+from fipy_rafts.wellmixed import solve_well_mixed
 
 
 def test_homogeneous_balance_reference_value():
     # MODEL.md §9: E = 5 MPa, p_o = 0.8 MPa, W = 0 -> phi ~ 0.84
-    J0 = homogeneous_stretch(5 / 3, 0.8)
+    J0 = homogeneous_J0(5 / 3, 0.8)
     assert 1 / J0 == pytest.approx(0.8416, abs=5e-4)
 
 
@@ -20,7 +21,7 @@ def test_homogeneous_balance_against_bracketed_root(E, p_o, W, Kr):
     G = E / 3
     h = lambda J: G * (J - J ** -2) + W / J - p_o / Kr
     ref = brentq(h, 0.05, 3.0, xtol=1e-15, rtol=1e-15)
-    assert homogeneous_stretch(G, p_o, W, Kr) == pytest.approx(ref, rel=1e-12)
+    assert homogeneous_J0(G, p_o, W, Kr) == pytest.approx(ref, rel=1e-12)
 
 
 def test_creep_matches_independent_ode():
@@ -51,7 +52,7 @@ def test_creep_matches_independent_ode():
     np.testing.assert_allclose(r.xi, ref.y[0], rtol=1e-8)
     # creep: J0 rises monotonically from 1 towards the elastic state
     W_end = 5.25 * (r.xi[-1] - 0.1) + 2.25 * (r.zeta[-1] - 0.01)
-    assert np.all(np.diff(r.J0) > 0) and r.J0[-1] < homogeneous_stretch(G, p, W_end, r.Kr[-1])
+    assert np.all(np.diff(r.J0) > 0) and r.J0[-1] < homogeneous_J0(G, p, W_end, r.Kr[-1])
 
 
 def test_well_mixed_species_and_quasistatic_mechanics():

@@ -7,7 +7,7 @@ whole residual 16 times in complex arithmetic.  Here each block is differentiate
 depends on:
 
 * momentum rows, :math:`K_r(\xi,\zeta)\,(A + W B)` with :math:`P_0 = A + W B`
-  (:func:`~fipy_rafts.baseline.pointwise.stress_parts`): the derivatives in the four components of
+  (:func:`~fipy_rafts.constitutive.stress_parts`): the derivatives in the four components of
   ∇u by complex step of A and B alone (the viscous term's rate :math:`a_0\nabla u + h` moves with
   ∇u); in ξ and ζ analytically, :math:`\partial_\xi (K_r P_0) = K_r' P_0 + K_r w_\xi B` (same for ζ).
 * species rows, :math:`r = a_0 n + h - \Gamma(\xi, \zeta)`,
@@ -34,7 +34,9 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kinetics
-from .pointwise import MU_XI, MU_ZETA, N_FIELDS, XI, ZETA, bulk_residual, eta_of_trC, mobility, stress_parts
+from ..double_well import double_well_curvature
+from ..constitutive import eta_of_trC, stress_parts
+from .pointwise import MU_XI, MU_ZETA, N_FIELDS, XI, ZETA, bulk_residual, mobility
 
 __all__ = ["bulk_jacobian", "integrated_stress", "COMPLEX_STEP", "GRADIENT_COMPONENTS"]
 
@@ -82,7 +84,7 @@ def bulk_jacobian(Z, a0, hist, alpha, prm, body_force=None, mechanics_only=False
     ratio, xi0, zeta0 = prm.density_ratio, prm.xi0, prm.zeta0
     Kr = kinetics.remodelling_jacobian(xi, zeta, ratio, xi0, zeta0)
     dKr = kinetics.remodelling_jacobian_derivative(xi, zeta, ratio, xi0, zeta0)
-    W = prm.w_xi * (xi - xi0) + prm.w_zeta * (zeta - zeta0)
+    W = kinetics.thickening(xi, zeta, prm.w_xi, prm.w_zeta, xi0, zeta0)
     # A, B and φ with a complex step in each component of ∇u (axis 2 of g)
     points = slice(0, 1) if uniform_gradient else slice(None)
     grad_u, grad_hist = Z[0:2, 1:3, ..., points], hist[0:2, 1:3, ..., points]
@@ -138,7 +140,7 @@ def bulk_jacobian(Z, a0, hist, alpha, prm, body_force=None, mechanics_only=False
     # chemical-potential rows
     for mu_i, n_i, w in ((MU_XI, XI, prm.w_xi), (MU_ZETA, ZETA, prm.w_zeta)):
         D[mu_i, 0, mu_i, 0] = 1.0
-        D[mu_i, 0, n_i, 0] = -kinetics.double_well_curvature(Z[n_i, 0], prm.epsilon)
+        D[mu_i, 0, n_i, 0] = -double_well_curvature(Z[n_i, 0], prm.epsilon)
         for k, (j, l) in enumerate(GRADIENT_COMPONENTS):
             D[mu_i, 0, j, l] = w * dphi[k]
         for c in (1, 2):
@@ -150,7 +152,7 @@ def integrated_stress(grad_u, grad_hist, a0, xi, zeta, dx, prm, h=COMPLEX_STEP):
     """Element integrals of the momentum coefficients and of their ∇u derivatives, for elements on
     which ∇u is constant (P1) and only K_r and W vary between the points.
 
-    With P0 = A + W B (:func:`~fipy_rafts.baseline.pointwise.stress_parts`, per element),
+    With P0 = A + W B (:func:`~fipy_rafts.constitutive.stress_parts`, per element),
     ∫ K_r P0 dA = k1 A + kW B and ∫ K_r ∂P0/∂∇u dA = k1 ∂A/∂∇u + kW ∂B/∂∇u with the moments
     k1 = Σ_q dx K_r, kW = Σ_q dx K_r W: the momentum residual and Jacobian of the given-species
     (mechanics-only) system are these times the constant test and trial gradients.
@@ -166,7 +168,7 @@ def integrated_stress(grad_u, grad_hist, a0, xi, zeta, dx, prm, h=COMPLEX_STEP):
     dS : (n, 2, 2, 2, 2), ``dS[e, a, b, j, l] = ∂S[e, a, b]/∂(∇u)[j, l]``
     """
     Kr = kinetics.remodelling_jacobian(xi, zeta, prm.density_ratio, prm.xi0, prm.zeta0)
-    W = prm.w_xi * (xi - prm.xi0) + prm.w_zeta * (zeta - prm.zeta0)
+    W = kinetics.thickening(xi, zeta, prm.w_xi, prm.w_zeta, prm.xi0, prm.zeta0)
     k1, kW = np.sum(dx * Kr, axis=1), np.sum(dx * Kr * W, axis=1)
     n = grad_u.shape[0]
     g = np.empty((2, 2, len(GRADIENT_COMPONENTS), n), dtype=complex)

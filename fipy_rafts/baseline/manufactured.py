@@ -22,7 +22,7 @@ import dataclasses
 import numpy as np
 
 from .. import kinetics
-from .pointwise import nominal_stress
+from ..constitutive import nominal_stress_components
 
 __all__ = ["ManufacturedMechanics"]
 
@@ -64,9 +64,9 @@ class ManufacturedMechanics:
     def stress(self, X, prm):
         """K_r P0 at X (nested lists [a][b] of arrays), η = 0."""
         xi = self.xi(X)
-        W = prm.w_xi * (xi - prm.xi0) + prm.w_zeta * (self.zeta - prm.zeta0)
+        W = kinetics.thickening(xi, self.zeta, prm.w_xi, prm.w_zeta, prm.xi0, prm.zeta0)
         Kr = kinetics.remodelling_jacobian(xi, self.zeta, prm.density_ratio, prm.xi0, prm.zeta0)
-        P, _ = nominal_stress(self.grad_u(X), None, W, None, prm.shear_modulus)
+        P, _ = nominal_stress_components(self.grad_u(X), None, W, None, prm.shear_modulus)
         return [[Kr * P[a][b] for b in range(2)] for a in range(2)]
 
     def body_force(self, X, prm, h=1e-3):

@@ -57,9 +57,11 @@ import dataclasses
 import numpy as np
 
 from .. import kinetics
+from ..constitutive import eta_of_trC, follower_traction, nominal_stress_components
+from ..double_well import double_well_derivative
 
 __all__ = ["U1", "U2", "XI", "MU_XI", "ZETA", "MU_ZETA", "N_FIELDS", "FIELD_NAMES", "PointParameters",
-           "eta_of_trC", "kinematics", "nominal_stress", "bulk_residual", "rim_residual", "BULK_INPUTS",
+           "bulk_residual", "rim_residual", "BULK_INPUTS",
            "RIM_INPUTS"]
 
 U1, U2, XI, MU_XI, ZETA, MU_ZETA = range(6)
@@ -114,68 +116,6 @@ class PointParameters:
                    include_zeta=p.include_zeta, frozen_species=model == "mechanics")
 
 
-def eta_of_trC(law, trC):
-    """η(tr C) of a viscosity law, complex-step safe.
-
-    The laws work on real arrays; for a complex argument ``x + i h`` this
-    returns ``η(x) + i h η'(x)``, which is all a complex-step derivative
-    reads (exact to first order in ``h``)."""
-    if np.iscomplexobj(trC):
-        re = trC.real
-        return np.asarray(law.value(re), dtype=float) + 1j * trC.imag * np.asarray(law.derivative(re))
-    return np.asarray(law.value(trC), dtype=float)
-
-
-def kinematics(grad_u, grad_u_rate=None):
-    """F0, J0, F0⁻ᵀ, φ, tr C (and L = Ḟ0 F0⁻¹) from ``grad_u[a, b, ...] = ∂u_a/∂X_b``."""
-    F11 = 1.0 + grad_u[0, 0]
-    F12 = grad_u[0, 1]
-    F21 = grad_u[1, 0]
-    F22 = 1.0 + grad_u[1, 1]
-    J = F11 * F22 - F12 * F21
-    phi = 1.0 / J
-    # F^{-1} = [[F22, -F12], [-F21, F11]] / J ; F^{-T}[a, b] = F^{-1}[b, a]
-    Fi11, Fi12, Fi21, Fi22 = F22 * phi, -F12 * phi, -F21 * phi, F11 * phi
-    trC = F11 ** 2 + F12 ** 2 + F21 ** 2 + F22 ** 2 + phi ** 2
-    out = {"F": ((F11, F12), (F21, F22)), "J": J, "phi": phi, "trC": trC,
-           "FinvT": ((Fi11, Fi21), (Fi12, Fi22))}
-    if grad_u_rate is not None:
-        d = grad_u_rate
-        # L = Fdot F^{-1}
-        L11 = d[0, 0] * Fi11 + d[0, 1] * Fi21
-        L12 = d[0, 0] * Fi12 + d[0, 1] * Fi22
-        L21 = d[1, 0] * Fi11 + d[1, 1] * Fi21
-        L22 = d[1, 0] * Fi12 + d[1, 1] * Fi22
-        out["L"] = ((L11, L12), (L21, L22))
-    return out
-
-
-def stress_parts(grad_u, grad_u_rate, eta, G):
-    """The parts of P0 = A + W B: A = G(F0 − φ²F0⁻ᵀ) + 2η(D0 − (φ̇/φ) I) F0⁻ᵀ and B = φ F0⁻ᵀ
-    (nested tuples [a][b]), and the kinematics.  ``eta`` is a callable of tr C (or None: no viscosity)."""
-    k = kinematics(grad_u, grad_u_rate if eta is not None else None)
-    F, FiT, phi = k["F"], k["FinvT"], k["phi"]
-    A = [[G * (F[a][b] - phi ** 2 * FiT[a][b]) for b in range(2)] for a in range(2)]
-    B = [[phi * FiT[a][b] for b in range(2)] for a in range(2)]
-    if eta is not None:
-        L = k["L"]
-        e = eta(k["trC"])
-        dil = -(L[0][0] + L[1][1])  # φ̇/φ
-        V = [[0.5 * (L[a][b] + L[b][a]) - (dil if a == b else 0.0) for b in range(2)] for a in range(2)]
-        for a in range(2):
-            for b in range(2):
-                A[a][b] = A[a][b] + 2.0 * e * (V[a][0] * FiT[0][b] + V[a][1] * FiT[1][b])
-    return A, B, k
-
-
-def nominal_stress(grad_u, grad_u_rate, W, eta, G):
-    """P0 = G(F0 − φ²F0⁻ᵀ) + Wφ F0⁻ᵀ + 2η(D0 − (φ̇/φ) I) F0⁻ᵀ, as nested tuples P[a][b].
-
-    ``eta`` is a callable of tr C (or None for no viscosity)."""
-    A, B, k = stress_parts(grad_u, grad_u_rate, eta, G)
-    return [[A[a][b] + W * B[a][b] for b in range(2)] for a in range(2)], k
-
-
 def mobility(n, coefficient, degenerate):
     """M(n) = L (constant) or L n (1 − n) (degenerate)."""
     return coefficient * (n * (1 - n) if degenerate else 1.0)
@@ -205,13 +145,13 @@ def bulk_residual(Z, a0, hist, alpha, prm: PointParameters, body_force=None):
     xi, zeta = Z[XI, 0], Z[ZETA, 0]
     mu_xi, mu_zeta = Z[MU_XI, 0], Z[MU_ZETA, 0]
     Kr = kinetics.remodelling_jacobian(xi, zeta, prm.density_ratio, prm.xi0, prm.zeta0)
-    W = prm.w_xi * (xi - prm.xi0) + prm.w_zeta * (zeta - prm.zeta0)
+    W = kinetics.thickening(xi, zeta, prm.w_xi, prm.w_zeta, prm.xi0, prm.zeta0)
     grad_u = Z[0:2, 1:3]
     grad_u_rate = a0 * grad_u + hist[0:2, 1:3]
     xi_rate = a0 * xi + hist[XI, 0]
     zeta_rate = a0 * zeta + hist[ZETA, 0]
     eta = (lambda trC: eta_of_trC(prm.law, trC))
-    P, k = nominal_stress(grad_u, grad_u_rate, W, eta, prm.shear_modulus)
+    P, k = nominal_stress_components(grad_u, grad_u_rate, W, eta, prm.shear_modulus)
     for a in range(2):
         for b in range(2):
             Res[a, 1 + b] = Kr * P[a][b]
@@ -236,9 +176,9 @@ def bulk_residual(Z, a0, hist, alpha, prm: PointParameters, body_force=None):
             Res[ZETA, 1:3] = mob_zeta * (Kr * Z[MU_ZETA, 1:3] + mu_zeta * grad_Kr)
         else:
             Res[ZETA, 0] = zeta_rate
-    Res[MU_XI, 0] = mu_xi + prm.w_xi * (phi - 1.0) - kinetics.double_well_derivative(xi, prm.epsilon)
+    Res[MU_XI, 0] = mu_xi + prm.w_xi * (phi - 1.0) - double_well_derivative(xi, prm.epsilon)
     Res[MU_XI, 1:3] = -prm.gamma * Z[XI, 1:3]
-    Res[MU_ZETA, 0] = mu_zeta + prm.w_zeta * (phi - 1.0) - kinetics.double_well_derivative(zeta,
+    Res[MU_ZETA, 0] = mu_zeta + prm.w_zeta * (phi - 1.0) - double_well_derivative(zeta,
                                                                                                  prm.epsilon)
     Res[MU_ZETA, 1:3] = -prm.gamma * Z[ZETA, 1:3]
     return Res
@@ -255,7 +195,7 @@ def rim_residual(Z, X, N, outer_pressure, extra_traction=None):
     g = Z[0:2, 1:3]
     J = (1.0 + g[0, 0]) * (1.0 + g[1, 1]) - g[0, 1] * g[1, 0]
     r2 = X[0] ** 2 + X[1] ** 2
-    TR = outer_pressure * (1.0 + (u1 * X[0] + u2 * X[1]) / r2) / J
+    TR = follower_traction(outer_pressure, (u1 * X[0] + u2 * X[1]) / r2, J)
     Res[U1, 0] = -TR * N[0]
     Res[U2, 0] = -TR * N[1]
     if extra_traction is not None:

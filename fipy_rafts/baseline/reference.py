@@ -19,16 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from ..wellmixed import homogeneous_stretch
 
 from .. import kinetics
+from ..homogeneous import creep_rate, homogeneous_J0
 
-__all__ = ["homogeneous_J0", "homogeneous_curve"]
-
-
-def homogeneous_J0(shear_modulus, outer_pressure, W=0.0, Kr=1.0):
-    """Root J0 of G(J0 − J0⁻²) + W/J0 = p_o/K_r: :func:`fipy_rafts.wellmixed.homogeneous_stretch`."""
-    return homogeneous_stretch(shear_modulus, outer_pressure, W, Kr)
+__all__ = ["homogeneous_curve"]
 
 
 def homogeneous_curve(scene, t_eval, law=None, J_initial=1.0, rtol=1e-11, atol=1e-13):
@@ -63,10 +58,9 @@ def homogeneous_curve(scene, t_eval, law=None, J_initial=1.0, rtol=1e-11, atol=1
         if not viscous:
             return [dxi, dzeta, 0.0]
         Kr = kinetics.remodelling_jacobian(xi, zeta, p.density_ratio, xi0, zeta0)
-        W = w_xi * (xi - xi0) + w_zeta * (zeta - zeta0)
+        W = kinetics.thickening(xi, zeta, w_xi, w_zeta, xi0, zeta0)
         eta = float(np.asarray(law.value(2 * J + J ** -2)))
-        dJ = J * (po / Kr - G * (J - J ** -2) - W / J) / (3 * eta)
-        return [dxi, dzeta, dJ]
+        return [dxi, dzeta, creep_rate(J, G, po, W, Kr, eta)]
 
     t_eval = np.asarray(t_eval, dtype=float)
     t_end = float(t_eval[-1])
@@ -85,6 +79,6 @@ def homogeneous_curve(scene, t_eval, law=None, J_initial=1.0, rtol=1e-11, atol=1
         for k in range(len(t_eval)):
             xi, zeta = out[0, k], out[1, k]
             Kr = kinetics.remodelling_jacobian(xi, zeta, p.density_ratio, xi0, zeta0)
-            W = w_xi * (xi - xi0) + w_zeta * (zeta - zeta0)
+            W = kinetics.thickening(xi, zeta, w_xi, w_zeta, xi0, zeta0)
             out[2, k] = homogeneous_J0(G, po, W, Kr)
     return {"t": t_eval, "xi": out[0], "zeta": out[1], "J0": out[2]}

@@ -72,7 +72,6 @@ Timing: ``timing`` accumulates wall seconds of ``assembly`` (residuals and Jacob
 """
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time as _time
 
@@ -80,44 +79,22 @@ import numpy as np
 import scipy.sparse as sp
 
 from .. import kinetics
+from ..double_well import double_well_derivative
 from ..bdf import bdf_step
+from ..constitutive import eta_of_trC, kinematics
 from ..ligand import make_ligand
 from ..species import initial_cell_xi
-from ..stepper import TIME_SCHEMES, StepController, StepFailure
+from ..stepper import TIME_SCHEMES, StepController, StepFailure, StepInfo
 from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
                        linearize, patch_gradient_weights, recovered_rim_gradient, basis_products)
 from .jacobian import bulk_jacobian, integrated_stress
 from .linear import LinearSolver, LinearSolverOptions
 from .pointwise import (MU_XI, MU_ZETA, N_FIELDS, RIM_INPUTS, U1, U2, XI, ZETA, PointParameters, bulk_residual,
-                        eta_of_trC, kinematics, rim_residual)
+                        rim_residual)
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MonolithicSolver", "StepInfo", "run_monolithic", "MonolithicRun"]
-
-
-@dataclasses.dataclass
-class StepInfo:
-    """Outcome of one time step.
-
-    ``residuals`` is the scaled residual merit at every Newton iterate (the last entry at the
-    accepted state), ``raw_residuals`` the plain 2-norm of the residual vector, ``updates`` the
-    scaled update norms, ``damping`` the line-search factors; ``seconds`` the step's wall time, of
-    which ``linear_seconds`` in factorisations/solves and ``assembly_seconds`` in assembly."""
-    t: float
-    dt: float
-    converged: bool
-    iterations: int
-    residuals: list
-    raw_residuals: list
-    updates: list
-    damping: list
-    multipliers: np.ndarray
-    seconds: float
-    linear_seconds: float
-    assembly_seconds: float = 0.0
-    order: int = 1
-    message: str = ""
+__all__ = ["MonolithicSolver"]
 
 
 class MonolithicSolver:
@@ -318,8 +295,8 @@ class MonolithicSolver:
         if ini.noise > 0:
             U[:, XI] = self.cells_to_nodes(initial_cell_xi(ini, self.mesh.n_cells))
         U[:, ZETA] = ini.zeta
-        U[:, MU_XI] = kinetics.double_well_derivative(U[:, XI], self.prm.epsilon)
-        U[:, MU_ZETA] = kinetics.double_well_derivative(U[:, ZETA], self.prm.epsilon)
+        U[:, MU_XI] = double_well_derivative(U[:, XI], self.prm.epsilon)
+        U[:, MU_ZETA] = double_well_derivative(U[:, ZETA], self.prm.epsilon)
         return U, np.zeros(3)
 
     def cells_to_nodes(self, values):
@@ -780,44 +757,3 @@ class MonolithicSolver:
         vals = np.einsum("eqa,eai->eqi", e.T[..., 0], self.U[e.nodes])
         tot = np.einsum("eqi,eq->i", vals, e.dx)
         return {"xi": float(tot[XI]), "zeta": float(tot[ZETA]), "area": float(e.dx.sum())}
-
-
-@dataclasses.dataclass
-class MonolithicRun:
-    """Result of :func:`run_monolithic`: cell fields at the sample times and the step log."""
-    times: np.ndarray
-    fields: list
-    steps: list
-    solver: MonolithicSolver
-
-    def series(self, name, reduce=np.mean):
-        """A reduction (area-weighted mean by default) of a cell field over the sample times."""
-        if reduce is np.mean:
-            return np.array([np.sum(f[name] * f["area"]) / np.sum(f["area"]) for f in self.fields])
-        return np.array([reduce(f[name]) for f in self.fields])
-
-
-def run_monolithic(scene, mesh=None, times=None, **solver_options) -> MonolithicRun:
-    """Run a scene with the monolithic baseline.
-
-    Parameters
-    ----------
-    scene : Scene
-    mesh : MembraneMesh or None (built from ``scene.mesh_spec()``)
-    times : sample times (default: the scene's snapshot times and its end time); the state at
-        t = 0 is always included.
-    solver_options : passed to :class:`MonolithicSolver` (``linear_solver``, ``time_scheme``, ...).
-    """
-    if mesh is None:
-        from ..mesh import build_mesh
-        mesh = build_mesh(scene.mesh_spec())
-    solver = MonolithicSolver(mesh, scene, **solver_options)
-    if times is None:
-        times = sorted(set(scene.output.snapshot_times) | {scene.time.end})
-    times = [float(t) for t in times if t > 0]
-    out_t, fields, steps = [0.0], [solver.cell_fields()], []
-    for t in times:
-        steps += solver.advance(t, stop_times=times)
-        out_t.append(solver.t)
-        fields.append(solver.cell_fields())
-    return MonolithicRun(times=np.array(out_t), fields=fields, steps=steps, solver=solver)

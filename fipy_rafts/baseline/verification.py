@@ -19,7 +19,8 @@ from .. import kinetics
 from ..mesh import MeshSpec, build_mesh
 from ..scene import scene_from_dict
 from .manufactured import ManufacturedMechanics
-from .reference import homogeneous_curve, homogeneous_J0
+from ..homogeneous import homogeneous_J0
+from .reference import homogeneous_curve
 from .solver import MonolithicSolver
 
 
