@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import logging
 import math
 import re
 import tomllib
@@ -26,6 +27,8 @@ import numpy as np
 from .mesh import MAX_CELLS, MeshSpec
 from .parameters import PARAMETER_SETS
 from .units import INTERNAL, UnitError, format_quantity, to_internal
+
+log = logging.getLogger(__name__)
 
 __all__ = ["SceneError", "Scene", "load_scene", "scene_from_dict", "SECTIONS",
            "MeshConfig", "Physics", "ViscosityConfig", "LigandConfig", "InitialConfig",
@@ -100,8 +103,6 @@ class SceneInfo:
     model: str = _f("full", "choice", "which physics: full (species + mechanics), species "
                     "(phi = 1 + prescribed), mechanics (given species), well-mixed (0D ODEs)",
                     choices=("full", "species", "mechanics", "well-mixed"))
-    solver: str = _f("staggered", "choice", "staggered FiPy solver or the monolithic FE baseline",
-                     choices=("staggered", "monolithic"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -405,8 +406,29 @@ def _all_keys():
     return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
 
 
+#: a key of resolved scenes written by earlier versions: "staggered" (what ``run`` does) is accepted and
+#: left out, anything else refused (:func:`scene_from_dict`)
+RETIRED_SOLVER_KEY = "scene.solver"
+
+
+def _retire_solver_key(data: dict) -> dict:
+    """``data`` without ``[scene] solver``: "staggered" is what ``fipy-rafts run`` does; another value
+    is a :class:`SceneError` (the monolithic baseline runs through ``fipy-rafts compare``)."""
+    table = data.get("scene")
+    if not isinstance(table, dict) or "solver" not in table:
+        return data
+    value = table["solver"]
+    if value != "staggered":
+        raise SceneError(f"{RETIRED_SOLVER_KEY} = {value!r}: `fipy-rafts run` runs the staggered FiPy solver; "
+                         "the monolithic FE baseline runs with `fipy-rafts compare` (or "
+                         "fipy_rafts.compare.run_monolithic); remove the key")
+    log.info("%s = 'staggered' ignored: the run command runs the staggered solver", RETIRED_SOLVER_KEY)
+    return {**data, "scene": {k: v for k, v in table.items() if k != "solver"}}
+
+
 def scene_from_dict(data: dict, source: str = "") -> Scene:
     """Build and validate a :class:`Scene` from a nested dict (TOML layout)."""
+    data = _retire_solver_key(data)
     sections = {}
     for sec_name, table in data.items():
         if sec_name not in SECTIONS:

@@ -532,7 +532,7 @@ def run_scene(scene, outdir, restart: bool = False, overwrite: bool = False) -> 
                 run.clear()         # a new run that could not start leaves nothing behind
             raise
         run.write_provenance(scene.to_toml(), mesh_quality=sim.mesh.quality(),
-                             extra={"model": model, "solver": scene.scene.solver}, restart=restart)
+                             extra={"model": model, "solver": "staggered"}, restart=restart)
 
         def body():
             sim.evolve()

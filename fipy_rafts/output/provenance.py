@@ -72,6 +72,9 @@ def _canonical_scene(scene_toml_text: str, ignore: Iterable[str] = ()) -> dict:
         flat = _flatten(tomllib.loads(scene_toml_text))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"scene text is not valid TOML ({exc})") from None
+    if flat.get("scene.solver") == "staggered":
+        # resolved scenes of earlier versions carry this retired key (scene.RETIRED_SOLVER_KEY): the same run
+        del flat["scene.solver"]
     for key in ignore:
         flat.pop(key, None)
     return flat
