@@ -60,8 +60,8 @@ class FVGeometry:
     face_centers, face_normals : (n_faces, 2)   unit normals, P → Q / outward
     face_areas : (n_faces,)                      edge lengths
     face_cells : (2, n_faces)                    P, Q cell ids (Q = −1 on the boundary)
-    boundary_faces : (n_b,) int                  face ids of the boundary faces
-    boundary_index : (n_faces,) int              position of a face in boundary_faces, −1 inside
+    boundary_face_ids : (n_b,) int               face ids of the boundary faces (a mask is MembraneMesh.boundary_faces)
+    boundary_index : (n_faces,) int              position of a face in boundary_face_ids, −1 inside
     point_of_face_neighbour : (n_faces,) int     Q as a point index (cell id or n_cells + rim index)
     """
     cell_centers: np.ndarray
@@ -70,7 +70,7 @@ class FVGeometry:
     face_normals: np.ndarray
     face_areas: np.ndarray
     face_cells: np.ndarray
-    boundary_faces: np.ndarray
+    boundary_face_ids: np.ndarray
     boundary_index: np.ndarray
     point_of_face_neighbour: np.ndarray
     cell_faces: np.ndarray
@@ -86,7 +86,7 @@ class FVGeometry:
 
     @property
     def n_boundary(self) -> int:
-        return len(self.boundary_faces)
+        return len(self.boundary_face_ids)
 
     @property
     def n_points(self) -> int:
@@ -94,7 +94,7 @@ class FVGeometry:
 
     @property
     def point_coordinates(self) -> np.ndarray:
-        return np.concatenate([self.cell_centers, self.face_centers[self.boundary_faces]])
+        return np.concatenate([self.cell_centers, self.face_centers[self.boundary_face_ids]])
 
 
 def fv_geometry(fipy_mesh) -> FVGeometry:
@@ -140,7 +140,7 @@ def rim_tangential_derivative(geo: FVGeometry, max_turn_deg: float = 30.0):
     neighbouring faces (corners), ``ok`` is False and the caller keeps the cell
     gradient.
     """
-    bf = geo.boundary_faces
+    bf = geo.boundary_face_ids
     nb = len(bf)
     verts = geo.face_vertices[bf]                      # (n_b, 2)
     # vertex -> the two boundary faces using it
@@ -241,7 +241,7 @@ def face_gradient_operators(geo: FVGeometry, cell_grad=None, rim_tangential=True
     gbar = [interp @ gx, interp @ gy]
     if rim_tangential:
         D, t, ok = rim_tangential_derivative(geo)
-        rows = geo.boundary_faces[ok]
+        rows = geo.boundary_face_ids[ok]
         keep = np.ones(nf)
         keep[rows] = 0.0
         place = sp.csr_matrix((np.ones(ok.sum()), (rows, np.flatnonzero(ok))), shape=(nf, geo.n_boundary))
@@ -334,7 +334,7 @@ def face_interpolation_operator(geo: FVGeometry, cell_grad=None):
     """
     gx, gy = cell_gradient_operators(geo) if cell_grad is None else cell_grad
     nc, nf = geo.n_cells, geo.n_faces
-    owner = geo.face_cells[0, geo.boundary_faces]
+    owner = geo.face_cells[0, geo.boundary_face_ids]
     ext = sp.vstack([sp.identity(nc, format="csr"),
                      sp.csr_matrix((np.ones(len(owner)), (np.arange(len(owner)), owner)),
                                    shape=(len(owner), nc))]).tocsr()

@@ -172,6 +172,9 @@ class MechanicsResult:
     ----------
     u : (n_cells, 2)       cell-centred displacement (µm)
     u_boundary : (n_b, 2)  displacement at the rim face centres
+    rim_u_R : (n_b,)  radial displacement u_R = u · N at the rim face centres (µm)
+    rim_phi : (n_b,)  thickness stretch φ = 1/J0 of the rim faces' F0
+    rim_points : (n_b, 2)  the rim face centres (reference positions, µm)
     J0, phi, trC, eta : (n_cells,)   cell values (mean of the cell's face F0)
     mean_stress, shear_stress : (n_cells,)  ½ tr σ and |dev σ|/√2 of σ = J0⁻¹ P0 F0ᵀ (MPa)
     face_F : (n_faces, 2, 2)  face deformation gradients (the state for the next viscous step)
@@ -190,6 +193,9 @@ class MechanicsResult:
     """
     u: np.ndarray
     u_boundary: np.ndarray
+    rim_u_R: np.ndarray
+    rim_phi: np.ndarray
+    rim_points: np.ndarray
     J0: np.ndarray
     phi: np.ndarray
     trC: np.ndarray
@@ -292,10 +298,11 @@ class MechanicsSolver:
     Parameters
     ----------
     mesh : MembraneMesh (or anything with a ``.fipy`` Mesh2D)
-    shear_modulus : float
-        G = E/3 (MPa).
+    shear_modulus : float, keyword only
+        G = E/3 (MPa) — the shear modulus, not Young's modulus E.  All physical arguments are
+        keyword only.
     outer_pressure : float
-        p_o (MPa) of the follower traction.
+        p_o (MPa) of the follower traction (default 0: no outer pressure).
     viscosity_law : ViscosityLaw or None
         Used when ``solve`` gets a ``dt``; None means elastic only.
     radius : float or None
@@ -342,7 +349,7 @@ class MechanicsSolver:
         θ in (0, 1): the residual reduction a reused-factor step must reach.
     """
 
-    def __init__(self, mesh, shear_modulus, outer_pressure, viscosity_law=None, *, radius=None,
+    def __init__(self, mesh, *, shear_modulus, outer_pressure=0.0, viscosity_law=None, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
                  linear_solver="auto", ordering="nd", krylov_refactor=12, continuation=True,
                  coefficient_interpolation="linear", direct_backend="auto", jacobian_reuse=False,
@@ -390,11 +397,11 @@ class MechanicsSolver:
         cols = np.concatenate([np.arange(nf), np.flatnonzero(inner)])
         vals = np.concatenate([np.ones(nf), -np.ones(inner.sum())])
         self.div = sp.csr_matrix((vals, (rows, cols)), shape=(nc, nf))
-        self.sel_b = sp.csr_matrix((np.ones(nb), (np.arange(nb), g.boundary_faces)), shape=(nb, nf))
-        xb = g.face_centers[g.boundary_faces]
-        self.rim_normals = g.face_normals[g.boundary_faces]
+        self.sel_b = sp.csr_matrix((np.ones(nb), (np.arange(nb), g.boundary_face_ids)), shape=(nb, nf))
+        xb = g.face_centers[g.boundary_face_ids]
+        self.rim_normals = g.face_normals[g.boundary_face_ids]
         self.rim_radius = np.linalg.norm(xb, axis=1) if radius is None else np.full(nb, float(radius))
-        self.rim_lengths = g.face_areas[g.boundary_faces]
+        self.rim_lengths = g.face_areas[g.boundary_face_ids]
         # constraint weights: areas with vanishing first moment
         A, X = g.cell_areas, g.cell_centers
         Xbar = (A[:, None] * X).sum(0)
@@ -480,13 +487,13 @@ class MechanicsSolver:
         if arr.shape == (g.n_cells, 2):
             # cell field only: rim values by linear extrapolation from the owner cell,
             # with the cell gradient of the neighbouring cells only (rim unknowns taken as the owner's value)
-            ub = arr[g.face_cells[0, g.boundary_faces]]
+            ub = arr[g.face_cells[0, g.boundary_face_ids]]
             x = self._pack(arr, ub)
             for _ in range(3):   # fixed-point refinement of the rim extrapolation
                 F = self.face_F(x)
-                P = g.face_cells[0, g.boundary_faces]
-                d = g.face_centers[g.boundary_faces] - g.cell_centers[P]
-                ub = arr[P] + np.einsum("bij,bj->bi", F[g.boundary_faces] - np.eye(2), d)
+                P = g.face_cells[0, g.boundary_face_ids]
+                d = g.face_centers[g.boundary_face_ids] - g.cell_centers[P]
+                ub = arr[P] + np.einsum("bij,bj->bi", F[g.boundary_face_ids] - np.eye(2), d)
                 x = self._pack(arr, ub)
             return x
         raise ValueError(f"cannot interpret a state of shape {arr.shape}")
@@ -526,7 +533,7 @@ class MechanicsSolver:
         scale = loads.scale
         flux = scale[:, None] * np.einsum("fij,fj->fi", P, g.face_normals)
         u, ub, lam = self._unpack(x)
-        bf = g.boundary_faces
+        bf = g.boundary_face_ids
         Nb = self.rim_normals
         uR = np.einsum("bi,bi->b", ub, Nb)
         Jb = J[bf]
@@ -559,7 +566,7 @@ class MechanicsSolver:
         """
         g = self.geo
         nf, nb = g.n_faces, g.n_boundary
-        bf = g.boundary_faces
+        bf = g.boundary_face_ids
         Nb = self.rim_normals
         B = scale[:, None, None, None] * np.einsum("fijkl,fj->fikl", A, g.face_normals)
         Jb = J[bf]
@@ -855,7 +862,7 @@ class MechanicsSolver:
         timings["continuation_steps"] = steps
         return x, info, total, history
 
-    def solve(self, W, Kr, dt=None, u_old=None, u_guess=None, continuation=None,
+    def solve(self, W=0.0, Kr=1.0, dt=None, u_old=None, u_guess=None, continuation=None,
               face_F_old=None, *, tolerance=None, max_iterations=None, require_convergence=True) -> MechanicsResult:
         """Solve for u; ``dt=None`` is elastic, else one implicit step of the Kelvin–Voigt rate
         Ḟ0 = (F0 − F_old)/dt.
@@ -863,6 +870,8 @@ class MechanicsSolver:
         Parameters
         ----------
         W, Kr : cell arrays (n_cells,) or scalars
+            The thickening load W (MPa; default 0) and the remodelling Jacobian K_r (default 1: the
+            initial fractions).
         dt : float or None
             The effective step of the rate.  Backward Euler: the step itself.  BDF2 (any
             multistep rate Ḟ = (a0 F + a1 F_n + a2 F_n−1)/Δt) is the same formula with
@@ -959,7 +968,10 @@ class MechanicsSolver:
         mean_f = 0.5 * (sigma[:, 0, 0] + sigma[:, 1, 1])
         dev = sigma - mean_f[:, None, None] * np.eye(2)
         shear_f = np.sqrt(0.5 * np.einsum("fij,fij->f", dev, dev))
-        return MechanicsResult(u=u, u_boundary=ub, J0=J0, phi=phi, trC=trC, eta=eta,
+        bf = self.geo.boundary_face_ids
+        return MechanicsResult(u=u, u_boundary=ub, rim_u_R=np.einsum("bi,bi->b", ub, self.rim_normals),
+                               rim_phi=1.0 / info["J"][bf], rim_points=self.geo.face_centers[bf].copy(),
+                               J0=J0, phi=phi, trC=trC, eta=eta,
                                mean_stress=M @ mean_f, shear_stress=M @ shear_f, face_F=F,
                                iterations=iterations, residual_history=list(history),
                                converged=bool(history[-1] <= self.tolerance),

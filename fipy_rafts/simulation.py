@@ -149,7 +149,8 @@ class Simulation:
             mode = "none"
             log.info("species-only scene: no mechanics (phi = 1)")
         elif mode != "local-linear":
-            mechanics = MechanicsSolver(mesh, P.shear_modulus, P.outer_pressure, self.law,
+            mechanics = MechanicsSolver(mesh, shear_modulus=P.shear_modulus, outer_pressure=P.outer_pressure,
+                                        viscosity_law=self.law,
                                         radius=None, tolerance=sc.solver.newton_tolerance,
                                         max_iterations=sc.solver.newton_max_iterations,
                                         jacobian_reuse=sc.solver.mechanics_newton != "exact")

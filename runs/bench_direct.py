@@ -46,7 +46,8 @@ def mechanics_matrix(mesh):
     xc = mesh.cell_centers
     W = spots(xc[:, 0], xc[:, 1], 2.0)
     Kr = 1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
-    solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), linear_solver="lu")
+    solver = MechanicsSolver(mesh, shear_modulus=5.0 / 3.0, outer_pressure=0.8, viscosity_law=Newtonian(1e-4),
+                             linear_solver="lu")
     state = solver.solve(W, Kr)
     _, Jac, _ = solver.residual(state.state, W, Kr, with_jacobian=True)
     A, _ = pinned(Jac, solver._pins)

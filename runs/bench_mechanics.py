@@ -71,7 +71,7 @@ def hard_survey(sizes):
         Kr = 1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
         for E, p_o, w in corners:
             W = spots(xc[:, 0], xc[:, 1], w)
-            solver = MechanicsSolver(mesh, E / 3.0, p_o, None)
+            solver = MechanicsSolver(mesh, shear_modulus=E / 3.0, outer_pressure=p_o, viscosity_law=None)
             el = solver.solve(W, Kr)
             its = [el.iterations]
             phimax = el.phi.max()
@@ -179,7 +179,8 @@ def sweep_table(mesh, W, Kr, backends, sweeps=6):
     strategies = [("exact", False, False), ("modified", True, False), ("modified-1/sweep", True, True)]
     for backend in backends:
         for name, reuse, partial in strategies:
-            solver = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), direct_backend=backend,
+            solver = MechanicsSolver(mesh, shear_modulus=5.0 / 3.0, outer_pressure=0.8,
+                                     viscosity_law=Newtonian(1e-4), direct_backend=backend,
                                      jacobian_reuse=reuse)
             state = solver.solve(W, Kr)            # the last accepted step (also builds the patterns)
             its, facts, reused, rejected, cpu = [], 0, 0, 0, 0.0
@@ -227,14 +228,16 @@ def main():
         xc = mesh.cell_centers
         W = spots(xc[:, 0], xc[:, 1], 2.0)
         Kr = 1.0 - 0.15 * spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
-        reference = MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4), direct_backend="superlu")
+        reference = MechanicsSolver(mesh, shear_modulus=5.0 / 3.0, outer_pressure=0.8, viscosity_law=Newtonian(1e-4),
+                                    direct_backend="superlu")
         yardstick = {}
         runs = []
         if before is not None:
             runs.append(("before", "superlu", before.MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4))))
         for linear_solver in ("lu",) if args.no_gmres else ("lu", "gmres"):
             for backend in backends:
-                runs.append(("after", backend, MechanicsSolver(mesh, 5.0 / 3.0, 0.8, Newtonian(1e-4),
+                runs.append(("after", backend, MechanicsSolver(mesh, shear_modulus=5.0 / 3.0, outer_pressure=0.8,
+                                                               viscosity_law=Newtonian(1e-4),
                                                                direct_backend=backend,
                                                                linear_solver=linear_solver)))
         for code, backend, solver in runs:

@@ -85,7 +85,7 @@ def mms_body_force(x, y, delta=1e-3):
 def mms_rim_traction(solver, p_o):
     """Dead traction t_extra so that the exact field satisfies the rim condition with follower p_o."""
     geo = solver.geo
-    xb = geo.face_centers[geo.boundary_faces]
+    xb = geo.face_centers[geo.boundary_face_ids]
     N = solver.rim_normals
     P = mms_flux(xb[:, 0], xb[:, 1])
     F = np.eye(2) + mms_gradient(xb[:, 0], xb[:, 1])
@@ -98,7 +98,8 @@ def mms_rim_traction(solver, p_o):
 def fv_mms_error(mesh, p_o=0.5):
     """Relative cell-centroid L2 error of u for the manufactured problem; returns (error, result)."""
     xc = mesh.cell_centers
-    solver = MechanicsSolver(mesh, MMS_G, p_o, None, body_force=mms_body_force(xc[:, 0], xc[:, 1]))
+    solver = MechanicsSolver(mesh, shear_modulus=MMS_G, outer_pressure=p_o, viscosity_law=None,
+                             body_force=mms_body_force(xc[:, 0], xc[:, 1]))
     solver.boundary_traction = mms_rim_traction(solver, p_o)
     res = solver.solve(mms_W(xc[:, 0], xc[:, 1]), mms_Kr(xc[:, 0], xc[:, 1]))
     exact = mms_displacement(xc[:, 0], xc[:, 1])
@@ -242,7 +243,8 @@ def test_tangent_matches_finite_differences():
 def test_discrete_jacobian_matches_finite_differences(mesh_coarse):
     """The assembled Jacobian (face gradients, follower traction, viscous term) against FD of the residual."""
     xc = mesh_coarse.cell_centers
-    solver = MechanicsSolver(mesh_coarse, 1.5, 0.9, StrainSensitive(eta0=0.05))
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=1.5, outer_pressure=0.9,
+                             viscosity_law=StrainSensitive(eta0=0.05))
     W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
     Kr = 1.0 - 0.1 * raft_spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
     rng = np.random.default_rng(2)
@@ -305,7 +307,7 @@ def reference_residual_and_jacobian(solver, x, W, Kr, dt=None, F_old=None):
     npt = g.n_points
     ub = np.stack([x[nc:npt], x[npt + nc:2 * npt]], axis=1)
     lam = x[2 * npt:]
-    bf = g.boundary_faces
+    bf = g.boundary_face_ids
     Nb = solver.rim_normals
     Jb = J[bf]
     T = solver.p_o * (1.0 + np.einsum("bi,bi->b", ub, Nb) / solver.rim_radius) / Jb
@@ -338,7 +340,7 @@ def test_fixed_pattern_assembly_equals_reference(mesh_coarse, law, dt):
     """Residual and Jacobian of the fixed-pattern path (one sparse map + gather) equal the term-by-term
     sparse-product assembly to 1e-12 relative, on a random finite-strain state."""
     xc = mesh_coarse.cell_centers
-    solver = MechanicsSolver(mesh_coarse, 1.5, 0.9, law)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=1.5, outer_pressure=0.9, viscosity_law=law)
     W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
     Kr = 1.0 - 0.1 * raft_spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
     rng = np.random.default_rng(5)
@@ -389,7 +391,7 @@ def test_homogeneous_follower_state(mesh_coarse, E, p_o, W, Kr):
     G = E / 3.0
     J_exact = homogeneous_J0(G, p_o, W, Kr)
     assert abs(G * (J_exact - J_exact ** -2) + W / J_exact - p_o / Kr) < 1e-13
-    solver = MechanicsSolver(mesh_coarse, G, p_o)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=G, outer_pressure=p_o)
     res = solver.solve(np.full(mesh_coarse.n_cells, W), np.full(mesh_coarse.n_cells, Kr))
     assert res.converged and res.iterations <= 10
     assert np.max(np.abs(res.J0 - J_exact)) <= 1e-8
@@ -398,6 +400,19 @@ def test_homogeneous_follower_state(mesh_coarse, E, p_o, W, Kr):
     lam = np.sqrt(J_exact)
     assert np.max(np.abs(res.u - (lam - 1.0) * mesh_coarse.cell_centers)) <= 1e-8 * RADIUS
     np.testing.assert_allclose(res.trC, 2 * J_exact + J_exact ** -2, rtol=1e-8)
+    # rim outputs: u_R = (λ − 1) r at the rim face centres, φ = 1/J0 there
+    r_rim = np.linalg.norm(res.rim_points, axis=1)
+    assert np.max(np.abs(res.rim_u_R - (lam - 1.0) * r_rim)) <= 1e-8 * RADIUS
+    assert np.max(np.abs(res.rim_phi - 1.0 / J_exact)) <= 1e-8
+
+
+def test_mechanics_physical_arguments_are_keyword_only_with_defaults(mesh_coarse):
+    """G cannot be passed positionally (E in its place would silently solve another problem);
+    p_o, W and K_r default to 0, 0 and 1: the unloaded membrane stays at rest."""
+    with pytest.raises(TypeError):
+        MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8)
+    res = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0).solve()
+    assert res.converged and np.max(np.abs(res.u)) <= 1e-10 and np.max(np.abs(res.rim_phi - 1.0)) <= 1e-12
 
 
 def test_homogeneous_stretch_paper_example():
@@ -433,7 +448,7 @@ def test_homogeneous_creep(mesh_coarse, law):
     J_inf = homogeneous_J0(G, p_o, W)
     relax = 3 * law.reference / (G * 3 - W)       # ≈ relaxation time at rest
     t_end = relax
-    solver = MechanicsSolver(mesh_coarse, G, p_o, law)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=G, outer_pressure=p_o, viscosity_law=law)
     n = mesh_coarse.n_cells
     ode = solve_ivp(lambda t, J: creep_rate(J, G, p_o, W, 1.0, eta), (0, t_end), [1.0],
                     method="Radau", rtol=1e-12, atol=1e-14, dense_output=True)
@@ -466,7 +481,7 @@ def test_small_viscosity_large_step_is_elastic(mesh_coarse):
     """η/(4G) ≪ dt: a viscous step lands on the elastic equilibrium."""
     xc = mesh_coarse.cell_centers
     W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
-    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-9))
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, viscosity_law=Newtonian(1e-9))
     elastic = solver.solve(W, 1.0)
     viscous = solver.solve(W, 1.0, dt=10.0, u_old=None)
     assert np.max(np.abs(viscous.u - elastic.u)) <= 1e-8 * RADIUS
@@ -523,7 +538,7 @@ def test_hard_cases_newton_iterations(mesh_coarse, E, p_o, W_peak):
     xc = mesh_coarse.cell_centers
     W = raft_spots(xc[:, 0], xc[:, 1], W_peak)
     Kr = 1.0 - 0.15 * raft_spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
-    solver = MechanicsSolver(mesh_coarse, E / 3.0, p_o, Newtonian(1e-9))
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=E / 3.0, outer_pressure=p_o, viscosity_law=Newtonian(1e-9))
     elastic = solver.solve(W, Kr)
     assert elastic.iterations <= 10
     for law in (Newtonian(1e-9), Newtonian(1e-4), Newtonian(1e3), StrainSensitive(eta0=1e-4, tau=4 * 17.35)):
@@ -536,7 +551,8 @@ def test_hard_cases_newton_iterations(mesh_coarse, E, p_o, W_peak):
 
 def test_failure_raises_with_history(mesh_coarse):
     xc = mesh_coarse.cell_centers
-    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, max_iterations=1, continuation=False)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, max_iterations=1,
+                             continuation=False)
     with pytest.raises(MechanicsError) as info:
         solver.solve(raft_spots(xc[:, 0], xc[:, 1], 2.0), 1.0)
     assert len(info.value.residual_history) == 2
@@ -547,7 +563,7 @@ def test_unstable_membrane_is_reported(mesh_coarse):
     """W well above E (= 3G): the W term beats the area stiffness; Newton must fail loudly
     (direct Newton here; with continuation the homotopy stalls the same way, only slower)."""
     xc = mesh_coarse.cell_centers
-    solver = MechanicsSolver(mesh_coarse, 2.0 / 3.0, 0.0, continuation=False)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=2.0 / 3.0, outer_pressure=0.0, continuation=False)
     with pytest.raises(MechanicsError) as info:
         solver.solve(raft_spots(xc[:, 0], xc[:, 1], 3.0), 1.0)
     assert "area stiffness" in str(info.value)
@@ -560,15 +576,16 @@ def test_snap_through_needs_continuation(mesh_coarse):
     xc = mesh_coarse.cell_centers
     Kr = 1.0 - 0.15 * raft_spots(xc[:, 0], xc[:, 1], 1.0).clip(0, 1)
     G, p_o = 2.0 / 3.0, 1.2
-    path = MechanicsSolver(mesh_coarse, G, p_o)
+    path = MechanicsSolver(mesh_coarse, shear_modulus=G, outer_pressure=p_o)
     state = None
     for w in np.arange(1.0, 1.651, 0.05):
         state = path.solve(raft_spots(xc[:, 0], xc[:, 1], w), Kr, u_guess=state)
     start = path.solve(raft_spots(xc[:, 0], xc[:, 1], 1.5), Kr)
-    direct = MechanicsSolver(mesh_coarse, G, p_o, continuation=False)
+    direct = MechanicsSolver(mesh_coarse, shear_modulus=G, outer_pressure=p_o, continuation=False)
     with pytest.raises(MechanicsError):
         direct.solve(raft_spots(xc[:, 0], xc[:, 1], 1.65), Kr, u_guess=start)
-    res = MechanicsSolver(mesh_coarse, G, p_o).solve(raft_spots(xc[:, 0], xc[:, 1], 1.65), Kr, u_guess=start)
+    res = MechanicsSolver(mesh_coarse, shear_modulus=G, outer_pressure=p_o).solve(raft_spots(xc[:, 0], xc[:, 1],
+                          1.65), Kr, u_guess=start)
     assert res.continuation_steps >= 1
     assert res.residual_history[-1] <= 1e-8
     assert np.max(np.abs(res.u - state.u)) <= 1e-7 * RADIUS
@@ -604,7 +621,7 @@ def test_new_viscosity_law_needs_no_solver_change(mesh_coarse):
         np.testing.assert_allclose(A[..., 0, 1], fd, rtol=1e-6, atol=1e-8)
         xc = mesh_coarse.cell_centers
         W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
-        solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, law)
+        solver = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, viscosity_law=law)
         res = solver.solve(W, 1.0, dt=0.05)
         assert res.iterations <= 10
         np.testing.assert_allclose(res.eta, law.value(res.trC))
@@ -618,7 +635,7 @@ def test_cell_array_warm_start(mesh_coarse):
     converges to the same field in no more iterations than from rest."""
     xc = mesh_coarse.cell_centers
     W = raft_spots(xc[:, 0], xc[:, 1], 1.5)
-    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8)
     ref = solver.solve(W, 1.0)
     again = solver.solve(W, 1.0, u_guess=ref.u)
     assert again.iterations <= ref.iterations
@@ -635,10 +652,12 @@ def test_linear_solver_variants_agree(mesh_coarse, linear_solver, ordering, back
         pytest.skip("pypardiso not installed")
     xc = mesh_coarse.cell_centers
     W = raft_spots(xc[:, 0], xc[:, 1], 2.0)
-    ref_solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-4), direct_backend="superlu")
+    ref_solver = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8,
+                                 viscosity_law=Newtonian(1e-4), direct_backend="superlu")
     ref = ref_solver.solve(W, 1.0)
     ref_visc = ref_solver.solve(1.1 * W, 1.0, dt=1.0, u_old=ref)
-    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, Newtonian(1e-4), linear_solver=linear_solver,
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, viscosity_law=Newtonian(1e-4),
+                             linear_solver=linear_solver,
                              ordering=ordering, direct_backend=backend)
     assert solver.direct_backend == backend
     res = solver.solve(W, 1.0)
@@ -652,7 +671,7 @@ def test_linear_solver_variants_agree(mesh_coarse, linear_solver, ordering, back
 
 def test_nested_dissection_is_a_permutation(mesh_coarse):
     from fipy_rafts.fv_operators import nested_dissection_order
-    solver = MechanicsSolver(mesh_coarse, 1.0, 0.0)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=1.0, outer_pressure=0.0)
     _, Jac, _ = solver.residual(np.zeros(solver.n_unknowns), 0.0, 1.0, with_jacobian=True)
     perm = solver._nd_permutation()
     assert np.array_equal(np.sort(perm), np.arange(Jac.shape[0]))
@@ -674,8 +693,9 @@ def test_jacobian_reuse_gives_the_exact_newton_answer(mesh_coarse, law, dt):
     """Modified Newton with the kept factor over a sweep-like load sequence: the same converged states
     as exact Newton (to the Newton tolerance), with reused steps and fewer factorisations."""
     W, Kr, loads = _sweep_loads(mesh_coarse)
-    exact = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, law)
-    reuse = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, law, jacobian_reuse=True)
+    exact = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, viscosity_law=law)
+    reuse = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, viscosity_law=law,
+                            jacobian_reuse=True)
     start_e, start_r = exact.solve(W, Kr), reuse.solve(W, Kr)
     counts = {"exact": 0, "reuse": 0}
     state_e, state_r = start_e, start_r
@@ -695,8 +715,9 @@ def test_reuse_rejection_falls_back_to_exact_newton(mesh_coarse):
     """A kept factor that never contracts enough (θ tiny) is rejected at every try: the solve then
     refactorises and converges to the exact-Newton answer."""
     W, Kr, loads = _sweep_loads(mesh_coarse)
-    exact = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8)
-    strict = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, jacobian_reuse=True, reuse_contraction=1e-12)
+    exact = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8)
+    strict = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, jacobian_reuse=True,
+                             reuse_contraction=1e-12)
     strict.solve(W, Kr)
     res = strict.solve(loads[0], Kr)
     ref = exact.solve(loads[0], Kr)
@@ -711,7 +732,7 @@ def test_partial_solve_returns_unconverged_iterate(mesh_coarse):
     unconverged (history of two residuals); with the default it raises; the solver's own limits are
     unchanged and a looser per-call tolerance stops early without claiming convergence."""
     W, Kr, _ = _sweep_loads(mesh_coarse)
-    solver = MechanicsSolver(mesh_coarse, 5.0 / 3.0, 0.8, continuation=False)
+    solver = MechanicsSolver(mesh_coarse, shear_modulus=5.0 / 3.0, outer_pressure=0.8, continuation=False)
     one = solver.solve(W, Kr, max_iterations=1, require_convergence=False)
     assert one.iterations == 1 and len(one.residual_history) == 2
     assert not one.converged and one.residual_history[1] < one.residual_history[0]
@@ -728,8 +749,8 @@ def test_partial_solve_returns_unconverged_iterate(mesh_coarse):
 
 def test_reuse_options_validated(mesh_coarse):
     with pytest.raises(ValueError):
-        MechanicsSolver(mesh_coarse, 1.0, 0.0, jacobian_reuse=True, linear_solver="gmres")
+        MechanicsSolver(mesh_coarse, shear_modulus=1.0, outer_pressure=0.0, jacobian_reuse=True, linear_solver="gmres")
     with pytest.raises(ValueError):
-        MechanicsSolver(mesh_coarse, 1.0, 0.0, reuse_contraction=1.0)
+        MechanicsSolver(mesh_coarse, shear_modulus=1.0, outer_pressure=0.0, reuse_contraction=1.0)
     with pytest.raises(ValueError):
-        MechanicsSolver(mesh_coarse, 1.0, 0.0, direct_backend="umfpack")
+        MechanicsSolver(mesh_coarse, shear_modulus=1.0, outer_pressure=0.0, direct_backend="umfpack")
