@@ -136,16 +136,14 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .wellmixed import homogeneous_stretch  # noqa: F401  (re-exported: the §9 root)
-
+from .constitutive import cofactor, determinant, follower_traction, nominal_stress_and_tangent
 from .fv_operators import (BlockProductPattern, FVGeometry, face_gradient_operators, face_interpolation_operator,
                            face_normal_difference_operators, fv_geometry, nested_dissection_order)
 from .sparse_direct import BACKENDS, DirectSolver
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MechanicsSolver", "MechanicsResult", "MechanicsError", "homogeneous_stretch",
-           "homogeneous_creep_rhs", "nominal_stress", "nominal_stress_and_tangent"]
+__all__ = ["MechanicsSolver", "MechanicsResult", "MechanicsError"]
 
 
 #: a kept factor is dropped when more reused steps than this would still be needed (one reused step,
@@ -164,133 +162,6 @@ class MechanicsError(RuntimeError):
         super().__init__(f"{message}; relative residual history: [{hist}]")
 
 
-# --------------------------------------------------------------------------- constitutive law
-
-def _cof(F):
-    """Cofactor J F⁻ᵀ of 2×2 matrices (..., 2, 2)."""
-    c = np.empty_like(F)
-    c[..., 0, 0] = F[..., 1, 1]
-    c[..., 0, 1] = -F[..., 1, 0]
-    c[..., 1, 0] = -F[..., 0, 1]
-    c[..., 1, 1] = F[..., 0, 0]
-    return c
-
-
-def _det(F):
-    return F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
-
-
-_E = np.zeros((2, 2, 2, 2))          # unit matrices E_kl
-for _k in range(2):
-    for _l in range(2):
-        _E[_k, _l, _k, _l] = 1.0
-_DCOF = np.zeros((2, 2, 2, 2))       # ∂cof_ij/∂F_kl
-_DCOF[0, 0, 1, 1] = 1.0
-_DCOF[0, 1, 1, 0] = -1.0
-_DCOF[1, 0, 0, 1] = -1.0
-_DCOF[1, 1, 0, 0] = 1.0
-
-
-def nominal_stress(F, G, W, eta=None, F_old=None, dt=None):
-    """P0(F) of MODEL.md §2 (arrays (..., 2, 2); W, eta broadcast over ...).
-
-    The viscous term is included when ``dt`` is not None (``eta`` an array or
-    scalar, already evaluated)."""
-    J = _det(F)
-    c = _cof(F)
-    W = np.asarray(W)[..., None, None]
-    P = G * F + (-G * J[..., None, None] ** -3 + W * J[..., None, None] ** -2) * c
-    if dt is not None:
-        Finv = np.swapaxes(c, -1, -2) / J[..., None, None]
-        L = np.matmul((F - F_old) / dt, Finv)
-        M = 0.5 * (L + np.swapaxes(L, -1, -2)) + np.trace(L, axis1=-2, axis2=-1)[..., None, None] * np.eye(2)
-        P = P + 2.0 * np.asarray(eta)[..., None, None] * np.matmul(M, c / J[..., None, None])
-    return P
-
-
-def nominal_stress_and_tangent(F, G, W, law=None, F_old=None, dt=None, *, tangent=True):
-    """P0(F), A = ∂P0_ij/∂F_kl (shape (..., 2, 2, 2, 2); None unless ``tangent``), η and tr C.
-
-    Elastic part (c = cof F = J F⁻ᵀ)::
-
-        P_e = G F − G J⁻³ c + W J⁻² c
-        A_e = G δ_ik δ_jl + (3G J⁻⁴ − 2W J⁻³) c_ij c_kl + (W J⁻² − G J⁻³) ∂c_ij/∂F_kl
-
-    Viscous part, P_v = 2η M F⁻ᵀ with L = Ḟ F⁻¹, M = sym L + (tr L) I,
-    Ḟ = (F − F_old)/dt::
-
-        ∂L/∂F_kl = (E_kl/dt − L E_kl) F⁻¹,   ∂F⁻ᵀ/∂F_kl = −F⁻ᵀ E_lk F⁻ᵀ
-        ∂η/∂F_kl = η′(tr C) (2 F_kl − 2 J⁻³ c_kl)
-
-    η is evaluated when a ``law`` is given, the viscous part when ``dt`` is given.
-    """
-    J = _det(F)
-    c = _cof(F)
-    Jb = J[..., None, None]
-    Wb = np.asarray(W, dtype=float)[..., None, None]
-    P = G * F + (-G * Jb ** -3 + Wb * Jb ** -2) * c
-    A = None
-    if tangent:
-        a1 = (3 * G * Jb ** -4 - 2 * Wb * Jb ** -3)[..., None, None]
-        a2 = (Wb * Jb ** -2 - G * Jb ** -3)[..., None, None]
-        A = G * _E + a1 * c[..., :, :, None, None] * c[..., None, None, :, :] + a2 * _DCOF
-    trC = np.einsum("...ij,...ij->...", F, F) + J ** -2
-    eta = None
-    if law is not None:
-        eta = np.asarray(law.value(trC), dtype=float) * np.ones_like(J)
-    if dt is not None:
-        Finv = np.swapaxes(c, -1, -2) / Jb
-        FinvT = c / Jb
-        L = np.matmul((F - F_old) / dt, Finv)
-        I2 = np.eye(2)
-        M = 0.5 * (L + np.swapaxes(L, -1, -2)) + np.trace(L, axis1=-2, axis2=-1)[..., None, None] * I2
-        MFt = np.matmul(M, FinvT)
-        etab = eta[..., None, None]
-        P = P + 2.0 * etab * MFt
-        if tangent:
-            A += _viscous_tangent(L, M, MFt, Finv, FinvT, eta, law.derivative(trC), 2.0 * F - 2.0 * Jb ** -3 * c,
-                                  dt)
-    return P, A, eta, trC
-
-
-def _viscous_tangent(L, M, MFt, Finv, FinvT, eta, deta, dtrC, dt):
-    """∂(2η M F⁻ᵀ)/∂F_kl, shape (..., 2, 2, 2, 2), for the formulas of :func:`nominal_stress_and_tangent`.
-
-    With E_kl the unit matrices (last two axes k, l)::
-
-        ∂L = (E_kl/dt − L E_kl) F⁻¹,   ∂M = sym ∂L + tr(∂L) I,   ∂F⁻ᵀ = −F⁻ᵀ E_lk F⁻ᵀ
-        ∂P_v = 2η (∂M F⁻ᵀ + M ∂F⁻ᵀ) + 2 η′ (∂tr C/∂F_kl) M F⁻ᵀ
-    """
-    # products written out as broadcasts over the axes (..., i, j, k, l)
-    # dL_ijkl = (δ_ik/dt − L_ik) Finv_lj
-    dL = (np.eye(2) / dt - L)[..., :, None, :, None] * FinvT[..., None, :, None, :]
-    dM = 0.5 * (dL + np.swapaxes(dL, -4, -3))
-    tr = dL[..., 0, 0, :, :] + dL[..., 1, 1, :, :]
-    dM[..., 0, 0, :, :] += tr
-    dM[..., 1, 1, :, :] += tr
-    # Σ_m dM_imkl FinvT_mj  −  (M F⁻ᵀ)_il FinvT_kj     (∂F⁻ᵀ_mj/∂F_kl = −FinvT_ml FinvT_kj)
-    term = (dM[..., :, 0, None, :, :] * FinvT[..., 0, None, :, None, None]
-            + dM[..., :, 1, None, :, :] * FinvT[..., 1, None, :, None, None]
-            - MFt[..., :, None, None, :] * Finv[..., None, :, :, None])
-    etab = np.asarray(eta)[..., None, None, None, None]
-    return 2.0 * etab * term + 2.0 * np.asarray(deta)[..., None, None, None, None] * (
-        MFt[..., :, :, None, None] * dtrC[..., None, None, :, :])
-
-
-# --------------------------------------------------------------------------- exact homogeneous states
-
-def homogeneous_creep_rhs(J, G, p_o, W=0.0, Kr=1.0, eta=1.0):
-    """dJ0/dt of homogeneous Kelvin–Voigt creep, 3 η J̇0/J0 = p_o/K_r − G(J0 − J0⁻²) − W/J0.
-
-    Derivation: F0 = λI ⇒ L = (λ̇/λ) I, D0 = (λ̇/λ) I, φ̇/φ = −2λ̇/λ, so
-    P0 = [G(λ − λ⁻⁵) + W λ⁻³ + 6 η λ̇/λ²] I; the rim balance
-    K_r P0 = p_o (1 + u_R/R)/J0 = p_o/λ times λ, with J0 = λ², J̇0/J0 = 2λ̇/λ.
-    ``eta`` may be a callable of tr C = 2 J0 + J0⁻².
-    """
-    e = eta(2 * J + J ** -2) if callable(eta) else eta
-    return J * (p_o / Kr - G * (J - J ** -2) - W / J) / (3.0 * e)
-
-
 # --------------------------------------------------------------------------- results
 
 @dataclasses.dataclass
@@ -301,6 +172,9 @@ class MechanicsResult:
     ----------
     u : (n_cells, 2)       cell-centred displacement (µm)
     u_boundary : (n_b, 2)  displacement at the rim face centres
+    rim_u_R : (n_b,)  radial displacement u_R = u · N at the rim face centres (µm)
+    rim_phi : (n_b,)  thickness stretch φ = 1/J0 of the rim faces' F0
+    rim_points : (n_b, 2)  the rim face centres (reference positions, µm)
     J0, phi, trC, eta : (n_cells,)   cell values (mean of the cell's face F0)
     mean_stress, shear_stress : (n_cells,)  ½ tr σ and |dev σ|/√2 of σ = J0⁻¹ P0 F0ᵀ (MPa)
     face_F : (n_faces, 2, 2)  face deformation gradients (the state for the next viscous step)
@@ -319,6 +193,9 @@ class MechanicsResult:
     """
     u: np.ndarray
     u_boundary: np.ndarray
+    rim_u_R: np.ndarray
+    rim_phi: np.ndarray
+    rim_points: np.ndarray
     J0: np.ndarray
     phi: np.ndarray
     trC: np.ndarray
@@ -421,10 +298,11 @@ class MechanicsSolver:
     Parameters
     ----------
     mesh : MembraneMesh (or anything with a ``.fipy`` Mesh2D)
-    shear_modulus : float
-        G = E/3 (MPa).
+    shear_modulus : float, keyword only
+        G = E/3 (MPa) — the shear modulus, not Young's modulus E.  All physical arguments are
+        keyword only.
     outer_pressure : float
-        p_o (MPa) of the follower traction.
+        p_o (MPa) of the follower traction (default 0: no outer pressure).
     viscosity_law : ViscosityLaw or None
         Used when ``solve`` gets a ``dt``; None means elastic only.
     radius : float or None
@@ -471,7 +349,7 @@ class MechanicsSolver:
         θ in (0, 1): the residual reduction a reused-factor step must reach.
     """
 
-    def __init__(self, mesh, shear_modulus, outer_pressure, viscosity_law=None, *, radius=None,
+    def __init__(self, mesh, *, shear_modulus, outer_pressure=0.0, viscosity_law=None, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
                  linear_solver="auto", ordering="nd", krylov_refactor=12, continuation=True,
                  coefficient_interpolation="linear", direct_backend="auto", jacobian_reuse=False,
@@ -519,11 +397,11 @@ class MechanicsSolver:
         cols = np.concatenate([np.arange(nf), np.flatnonzero(inner)])
         vals = np.concatenate([np.ones(nf), -np.ones(inner.sum())])
         self.div = sp.csr_matrix((vals, (rows, cols)), shape=(nc, nf))
-        self.sel_b = sp.csr_matrix((np.ones(nb), (np.arange(nb), g.boundary_faces)), shape=(nb, nf))
-        xb = g.face_centers[g.boundary_faces]
-        self.rim_normals = g.face_normals[g.boundary_faces]
+        self.sel_b = sp.csr_matrix((np.ones(nb), (np.arange(nb), g.boundary_face_ids)), shape=(nb, nf))
+        xb = g.face_centers[g.boundary_face_ids]
+        self.rim_normals = g.face_normals[g.boundary_face_ids]
         self.rim_radius = np.linalg.norm(xb, axis=1) if radius is None else np.full(nb, float(radius))
-        self.rim_lengths = g.face_areas[g.boundary_faces]
+        self.rim_lengths = g.face_areas[g.boundary_face_ids]
         # constraint weights: areas with vanishing first moment
         A, X = g.cell_areas, g.cell_centers
         Xbar = (A[:, None] * X).sum(0)
@@ -609,13 +487,13 @@ class MechanicsSolver:
         if arr.shape == (g.n_cells, 2):
             # cell field only: rim values by linear extrapolation from the owner cell,
             # with the cell gradient of the neighbouring cells only (rim unknowns taken as the owner's value)
-            ub = arr[g.face_cells[0, g.boundary_faces]]
+            ub = arr[g.face_cells[0, g.boundary_face_ids]]
             x = self._pack(arr, ub)
             for _ in range(3):   # fixed-point refinement of the rim extrapolation
                 F = self.face_F(x)
-                P = g.face_cells[0, g.boundary_faces]
-                d = g.face_centers[g.boundary_faces] - g.cell_centers[P]
-                ub = arr[P] + np.einsum("bij,bj->bi", F[g.boundary_faces] - np.eye(2), d)
+                P = g.face_cells[0, g.boundary_face_ids]
+                d = g.face_centers[g.boundary_face_ids] - g.cell_centers[P]
+                ub = arr[P] + np.einsum("bij,bj->bi", F[g.boundary_face_ids] - np.eye(2), d)
                 x = self._pack(arr, ub)
             return x
         raise ValueError(f"cannot interpret a state of shape {arr.shape}")
@@ -646,7 +524,7 @@ class MechanicsSolver:
         g = self.geo
         nc, npt = g.n_cells, g.n_points
         F = self.face_F(x)
-        J = _det(F)
+        J = determinant(F)
         if np.any(J <= 0):
             return None, None
         viscous = loads.dt is not None
@@ -655,11 +533,11 @@ class MechanicsSolver:
         scale = loads.scale
         flux = scale[:, None] * np.einsum("fij,fj->fi", P, g.face_normals)
         u, ub, lam = self._unpack(x)
-        bf = g.boundary_faces
+        bf = g.boundary_face_ids
         Nb = self.rim_normals
         uR = np.einsum("bi,bi->b", ub, Nb)
         Jb = J[bf]
-        T = self.p_o * (1.0 + uR / self.rim_radius) / Jb
+        T = follower_traction(self.p_o, uR / self.rim_radius, Jb)
         rim = flux[bf] - (self.rim_lengths * T)[:, None] * Nb
         if self.boundary_traction is not None:
             rim -= self.rim_lengths[:, None] * self.boundary_traction
@@ -688,14 +566,14 @@ class MechanicsSolver:
         """
         g = self.geo
         nf, nb = g.n_faces, g.n_boundary
-        bf = g.boundary_faces
+        bf = g.boundary_face_ids
         Nb = self.rim_normals
         B = scale[:, None, None, None] * np.einsum("fijkl,fj->fikl", A, g.face_normals)
         Jb = J[bf]
         c = np.zeros((nf + nb, 2, 2, 3))
         c[:nf, :, :, :2] = B
         c[nf:, :, :, :2] = B[bf] + ((self.rim_lengths * T / Jb)[:, None, None, None] * Nb[:, :, None, None]
-                                    * _cof(F[bf])[:, None, :, :])
+                                    * cofactor(F[bf])[:, None, :, :])
         dT_du = (self.rim_lengths * self.p_o / (self.rim_radius * Jb))[:, None] * Nb
         c[nf:, :, :, 2] = -Nb[:, :, None] * dT_du[:, None, :]
         return c
@@ -984,7 +862,7 @@ class MechanicsSolver:
         timings["continuation_steps"] = steps
         return x, info, total, history
 
-    def solve(self, W, Kr, dt=None, u_old=None, u_guess=None, continuation=None,
+    def solve(self, W=0.0, Kr=1.0, dt=None, u_old=None, u_guess=None, continuation=None,
               face_F_old=None, *, tolerance=None, max_iterations=None, require_convergence=True) -> MechanicsResult:
         """Solve for u; ``dt=None`` is elastic, else one implicit step of the Kelvin–Voigt rate
         Ḟ0 = (F0 − F_old)/dt.
@@ -992,6 +870,8 @@ class MechanicsSolver:
         Parameters
         ----------
         W, Kr : cell arrays (n_cells,) or scalars
+            The thickening load W (MPa; default 0) and the remodelling Jacobian K_r (default 1: the
+            initial fractions).
         dt : float or None
             The effective step of the rate.  Backward Euler: the step itself.  BDF2 (any
             multistep rate Ḟ = (a0 F + a1 F_n + a2 F_n−1)/Δt) is the same formula with
@@ -1077,7 +957,7 @@ class MechanicsSolver:
         u, ub, lam = self._unpack(x)
         M = self._cell_face_mean
         Fc = np.stack([M @ F[:, i, j] for i in range(2) for j in range(2)], axis=1).reshape(-1, 2, 2)
-        J0 = _det(Fc)
+        J0 = determinant(Fc)
         phi = 1.0 / J0
         trC = np.einsum("cij,cij->c", Fc, Fc) + phi ** 2
         if self.law is not None:
@@ -1088,7 +968,10 @@ class MechanicsSolver:
         mean_f = 0.5 * (sigma[:, 0, 0] + sigma[:, 1, 1])
         dev = sigma - mean_f[:, None, None] * np.eye(2)
         shear_f = np.sqrt(0.5 * np.einsum("fij,fij->f", dev, dev))
-        return MechanicsResult(u=u, u_boundary=ub, J0=J0, phi=phi, trC=trC, eta=eta,
+        bf = self.geo.boundary_face_ids
+        return MechanicsResult(u=u, u_boundary=ub, rim_u_R=np.einsum("bi,bi->b", ub, self.rim_normals),
+                               rim_phi=1.0 / info["J"][bf], rim_points=self.geo.face_centers[bf].copy(),
+                               J0=J0, phi=phi, trC=trC, eta=eta,
                                mean_stress=M @ mean_f, shear_stress=M @ shear_f, face_F=F,
                                iterations=iterations, residual_history=list(history),
                                converged=bool(history[-1] <= self.tolerance),
