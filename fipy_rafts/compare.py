@@ -36,6 +36,14 @@ import time
 
 import numpy as np
 
+from .baseline import MonolithicSolver
+from .mesh import build_mesh
+from .observables import TimeSeriesSummary, mean_confidence_interval, state_observables
+from .output import atomic_path
+from .simulation import RunStopped, Simulation
+from .stability import rest_phi_and_creep_time
+from .stepper import StepStop
+
 log = logging.getLogger(__name__)
 
 __all__ = ["SolverRun", "run_staggered", "run_monolithic", "transfer", "field_difference", "ladder_scene",
@@ -72,7 +80,6 @@ class SolverRun:
 
     def observable(self, name):
         """A :class:`~fipy_rafts.observables.TimeSeriesSummary` value over the rows with t > 0."""
-        from .observables import TimeSeriesSummary
         keep = np.asarray(self.series["t"]) > 0
         s = TimeSeriesSummary.from_series({k: np.asarray(v)[keep] for k, v in self.series.items()})
         return {"activation_time": s.activation_time, "max_phi": s.max_phi,
@@ -88,7 +95,6 @@ def _series_dict(rows):
 
 def run_staggered(scene, mesh, times) -> SolverRun:
     """Run the staggered solver in memory, keeping the fields at ``times``."""
-    from .simulation import RunStopped, Simulation
 
     sc = scene.replace(output={"snapshot_times": list(times), "figures": False, "vtu": False})
     sim = Simulation(sc, None, mesh=mesh)
@@ -115,9 +121,6 @@ def run_monolithic(scene, mesh, times) -> SolverRun:
     """Run the monolithic FE baseline in memory: its cell-averaged fields at ``times`` and the
     observables after every accepted step (same columns as the staggered solver, η from the
     scene's viscosity law; no free energy)."""
-    from .baseline import MonolithicSolver
-    from .observables import state_observables
-    from .stepper import StepStop
 
     rows, fields = [], {}
     observe_seconds = [0.0]
@@ -212,7 +215,6 @@ def compare_scene(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monolithi
     ``reference_refinement`` = (cell factor, tolerance factor) adds one finer run of the
     reference solver beyond the ladder.
     """
-    from .mesh import build_mesh
 
     if times is None:
         times = tuple(scene.output.snapshot_times) or (scene.time.end,)
@@ -312,7 +314,6 @@ def plot_work_precision(rows, times, path):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    from .output import atomic_path
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     return path
@@ -334,11 +335,9 @@ def seed_scene(scene, seed: int):
 
 def run_summary(run: SolverRun, scene) -> dict:
     """The run summary's observables of one in-memory run (the same numbers ``fipy-rafts run`` reports)."""
-    from .observables import TimeSeriesSummary
-    from .simulation import rest_state
 
     obs = scene.observables
-    rest_phi, creep_time = rest_state(scene)
+    rest_phi, creep_time = rest_phi_and_creep_time(scene)
     s = TimeSeriesSummary.from_series(run.series, obs.lifespan_threshold, min_raft_fraction=obs.min_raft_fraction,
                                       rest_phi=rest_phi, creep_time=creep_time)
     return {k: v for k, v in s.to_dict().items() if not isinstance(v, (list, tuple))}
@@ -367,7 +366,6 @@ def compare_ensemble(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monoli
     iterations, status, each observable and its error, ``reference`` true for the reference runs).
     :func:`aggregate_ensemble` turns them into means ± 95 % confidence intervals.
     """
-    from .mesh import build_mesh
 
     ladder = [tuple(map(float, r)) for r in ladder]
     hf_ref, tf_ref = map(float, reference_refinement)
@@ -420,7 +418,6 @@ def aggregate_ensemble(records, observables=ENSEMBLE_OBSERVABLES):
     """Per (solver, rung): runs, completed runs, wall time, each observable and its error as
     (mean, 95 % CI half width) over the seeds (:func:`~fipy_rafts.observables.mean_confidence_interval`).
     Runs that stopped early count in ``runs`` but not in the means."""
-    from .observables import mean_confidence_interval
 
     groups = {}
     for r in records:
@@ -559,7 +556,6 @@ def plot_ensemble_work_precision(rows, path, observables=ENSEMBLE_OBSERVABLES):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    from .output import atomic_path
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     return path
