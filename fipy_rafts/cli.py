@@ -101,7 +101,7 @@ def _parser() -> argparse.ArgumentParser:
     scene_args(a)
     a.add_argument("--json", action="store_true", help="machine-readable output")
     a.add_argument("--relation", choices=("full", "model"), default="full",
-                   help="full: with the grad K_r flux (as solved); model: MODEL.md section 6 relation")
+                   help="full: with the grad K_r flux (as solved); model: model guide §6 relation")
     c = sub.add_parser("compare", help="staggered vs monolithic over a ladder of resolutions (work-precision)")
     scene_args(c)
     c.add_argument("--ladder", nargs="+", default=None, metavar="HF:TF",

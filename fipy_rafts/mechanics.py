@@ -1,4 +1,4 @@
-"""Finite-strain visco-hyperelastic membrane: cell-centred finite volumes and Newton (MODEL.md §2, §5, §9).
+"""Finite-strain visco-hyperelastic membrane: cell-centred finite volumes and Newton (model guide §2, §5, §9).
 
 Problem
 -------
@@ -70,7 +70,7 @@ Discretisation (second order in u on Gmsh triangles, measured)
 
 Why scipy.sparse rather than FiPy terms: FiPy's ``DiffusionTerm`` has no
 second-order non-orthogonal correction for tensor/vector coefficients
-(shared/FIPY_NOTES.md: first order, tens of sweeps, issue #361 crash for
+(measured: first order, tens of sweeps, and FiPy issue #361, a crash for
 (2,2,2,2) coefficients), and FiPy re-assembles matrices every sweep.  The
 operators are therefore assembled with scipy.sparse directly on FiPy's mesh
 geometry (cell centres, face centres/normals/areas, face–cell connectivity),

@@ -1,10 +1,10 @@
-"""Observables of a run: raft selector, raft area and viscosity, fractions, times (MODEL.md §7).
+"""Observables of a run: raft selector, raft area and viscosity, fractions, times (model guide §7).
 
 Everything here is plain numpy on cell arrays (one value per cell, with the
 cell areas ``|T_c|`` of the reference mesh), so the FiPy solver and the
 finite-element baseline report the same numbers.  Integrals are the midpoint
 rule on cells, ``∫ g dA ≈ Σ_c g_c |T_c|``, over the reference disk Ω
-(total-Lagrangian, MODEL.md §1); its error is the cell-average error of the
+(total-Lagrangian, model guide §1); its error is the cell-average error of the
 solver's fields, second order on smooth fields.
 
 Per snapshot (:func:`snapshot_observables`)
@@ -138,7 +138,7 @@ def _area_stats(prefix: str, values: np.ndarray, areas: np.ndarray, total_area: 
 def snapshot_observables(cell_areas, xi, zeta, phi, trC, Kr, *, eta0: float, tau: float,
                          raft_threshold: float = 1.1, raft_sharpness: float = 50.0,
                          eta=None, free_energy: float | None = None) -> dict:
-    """Scalar observables of one state, from cell arrays (MODEL.md §7).
+    """Scalar observables of one state, from cell arrays (model guide §7).
 
     With f_c = f(φ_c) (:func:`raft_selector`) and cell areas |T_c|::
 
@@ -239,7 +239,7 @@ def free_energy(cell_areas, xi, zeta, phi, trC, *, shear_modulus: float, epsilon
     """Total free energy ∫ ψ dA of a state and its parts (MPa·µm² = pJ).
 
     The energy density whose variations give the model's chemical potentials
-    and stress (MODEL.md §2–§3) [C]::
+    and stress (model guide §2–§3) [C]::
 
         ψ = G/2 (tr C − 3)                       elastic (neo-Hookean, incompressible)
           − W (φ − 1),  W = Σ_i w_i (n_i − n_i⁰)  coupling
@@ -587,7 +587,7 @@ def mean_confidence_interval(samples, level: float = 0.95) -> tuple[float, float
 
 @dataclasses.dataclass(frozen=True)
 class TimeSeriesSummary:
-    """Summary numbers of a run's time series (MODEL.md §7, §8).
+    """Summary numbers of a run's time series (model guide §7, §8).
 
     Attributes
     ----------

@@ -1,4 +1,4 @@
-r"""FiPy finite-volume Cahn–Hilliard equations of the two species ξ, ζ (MODEL.md §3–§4).
+r"""FiPy finite-volume Cahn–Hilliard equations of the two species ξ, ζ (model guide §3–§4).
 
 Continuous problem
 ------------------

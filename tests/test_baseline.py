@@ -1,6 +1,6 @@
 """Checks of the monolithic P1 baseline (fipy_rafts.baseline) against exact solutions.
 
-MODEL.md §9: homogeneous follower-traction state, Kelvin–Voigt creep, well-mixed
+model guide §9: homogeneous follower-traction state, Kelvin–Voigt creep, well-mixed
 species ODEs, manufactured solution of the mechanics block, plus the exactness of
 the complex-step Jacobian and Newton's quadratic convergence.
 """
@@ -60,7 +60,7 @@ def test_homogeneous_follower_state(coarse_mesh, po, xi):
     assert np.max(np.abs(cells["trC"] - (2 * J + J ** -2))) < 1e-11
     assert np.max(np.abs(s.lam)) < 1e-10          # balanced load: no constraint reaction
     if xi == 0.1 and po == 0.8:
-        assert abs(1 / J - 0.8416) < 5e-4          # MODEL.md §9: E = 5 MPa, p_o = 0.8 MPa -> phi ~ 0.84
+        assert abs(1 / J - 0.8416) < 5e-4          # model guide §9: E = 5 MPa, p_o = 0.8 MPa -> phi ~ 0.84
 
 
 # ------------------------------------------------------------------ creep

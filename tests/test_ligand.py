@@ -1,4 +1,4 @@
-"""Checks of fipy_rafts.ligand: α_ξ(x, t) = k_b (Q_L/Q) ι(x) g(t) (MODEL.md §4)."""
+"""Checks of fipy_rafts.ligand: α_ξ(x, t) = k_b (Q_L/Q) ι(x) g(t) (model guide §4)."""
 from __future__ import annotations
 
 import dataclasses

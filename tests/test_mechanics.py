@@ -1,6 +1,6 @@
 """Tests of the finite-volume membrane mechanics (fipy_rafts.mechanics).
 
-Exact checks (MODEL.md §9): homogeneous follower-traction state, homogeneous
+Exact checks (model guide §9): homogeneous follower-traction state, homogeneous
 Kelvin–Voigt creep against the well-mixed ODE; a finite-strain manufactured
 solution on three Gmsh disks (observed order) and against P1 finite elements
 (scikit-fem) on the same triangles; Jacobian against finite differences; the
@@ -381,7 +381,7 @@ def test_block_product_pattern_random():
 # --------------------------------------------------------------------------- exact homogeneous states (§9)
 
 @pytest.mark.parametrize("E, p_o, W, Kr", [
-    (5.0, 0.8, 0.0, 1.0),        # MODEL.md §9 example: φ ≈ 0.84
+    (5.0, 0.8, 0.0, 1.0),        # model guide §9 example: φ ≈ 0.84
     (2.0, 1.2, 0.0, 1.0),
     (13.0, 0.0, 3.0, 1.0),
     (5.0, 0.4, 1.0, 0.8),

@@ -1,4 +1,4 @@
-"""Observables (MODEL.md §7) on analytic fields, and the time-series summaries."""
+"""Observables (model guide §7) on analytic fields, and the time-series summaries."""
 import math
 
 import numpy as np

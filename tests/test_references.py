@@ -17,20 +17,6 @@ ROOT = Path(__file__).resolve().parents[1]
 FOLDERS = ("fipy_rafts", "runs", "tests", "geometry")
 SUFFIXES = {".py", ".md", ".toml", ".cfg", ".geo"}
 
-#: citations of the former model notes that live outside the repository, in files whose rewrite
-#: to "model guide §N" (the guide keeps the section numbers §1-§9) belongs to other work on
-#: those files.  Remove an entry when its file no longer cites the name; adding one is an error.
-PENDING = {
-    ("fipy_rafts/baseline/__init__.py", "MODEL.md"), ("fipy_rafts/baseline/reference.py", "MODEL.md"),
-    ("fipy_rafts/cli.py", "MODEL.md"), ("fipy_rafts/mechanics.py", "MODEL.md"),
-    ("fipy_rafts/mechanics.py", "FIPY_NOTES.md"), ("fipy_rafts/observables.py", "MODEL.md"),
-    ("fipy_rafts/species.py", "MODEL.md"),
-    ("tests/test_baseline.py", "MODEL.md"), ("tests/test_ligand.py", "MODEL.md"),
-    ("tests/test_mechanics.py", "MODEL.md"), ("tests/test_observables.py", "MODEL.md"),
-    ("tests/test_species.py", "MODEL.md"), ("tests/test_stability.py", "MODEL.md"),
-    ("tests/test_wellmixed.py", "MODEL.md"),
-}
-
 LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
 PATH = re.compile(r"(?<![\w./<-])((?:%s)/(?:[\w.-]+/)*(?:[\w.-]+\.(?:py|md|toml|geo|cfg)\b|(?=[\s`'\")\]:,;.]|$)))"
                   % "|".join(FOLDERS))
@@ -103,8 +89,7 @@ def test_repository_paths_in_text_exist():
 
 def test_cited_documents_are_in_the_repository():
     missing = missing_documents()
-    assert missing - PENDING == set(), "cites a document that is not in the repository"
-    assert PENDING - missing == set(), "these files no longer cite the name: remove them from PENDING"
+    assert missing == set(), "cites a document that is not in the repository"
 
 
 def test_the_checks_find_what_they_look_for(tmp_path):

@@ -1,4 +1,4 @@
-"""Checks of fipy_rafts.species (MODEL.md §3, §6, §9).
+"""Checks of fipy_rafts.species (model guide §3, §6, §9).
 
 Exact references: the well-mixed ODE (scipy), a manufactured steady solution with Bessel
 eigenmodes, the linear dispersion relation (2×2 eigenvalues), conservation and the discrete energy
@@ -249,7 +249,7 @@ def test_manufactured_solution_second_order():
 
 # ---------------------------------------------------------------- dispersion relation
 def _reference_growth_rate(p, base, kr_reference, k):
-    """Largest eigenvalue of −L K_r k² (A + γ k² I), A = diag f''(n_i) − w wᵀ/(4G) (MODEL.md §6)."""
+    """Largest eigenvalue of −L K_r k² (A + γ k² I), A = diag f''(n_i) − w wᵀ/(4G) (model guide §6)."""
     well = DoubleWell.from_epsilon(p.epsilon)
     w = np.array(p.couplings)
     a = np.diag([well.curvature(base[0]), well.curvature(base[1])]) - np.outer(w, w) / (4 * p.shear_modulus)

@@ -41,7 +41,7 @@ def hand_matrix(E, w, eps, gam, L, n, k, kr=1.0):
 
 @pytest.mark.parametrize("E, xi, k", [(5.0, 0.1, 1.0), (5.0, 0.4, 6.0), (13.0, 0.3, 3.0)])
 def test_model_relation_matches_hand_eigenvalues(E, xi, k):
-    # MODEL.md §6 relation (no grad K_r flux), no viscosity, K_r = 1 (density ratio 1)
+    # model guide §6 relation (no grad K_r flux), no viscosity, K_r = 1 (density ratio 1)
     s = scene_from_dict({"parameters": {"young_modulus": E, "coupling_scaling": "fixed", "density_ratio": 1.0}})
     M = hand_matrix(E, np.array([5.25, 2.25]), 0.05, 0.1, 70.0, np.array([xi, 0.01]), k)
     ref = np.max(np.linalg.eigvals(M).real)

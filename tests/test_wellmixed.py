@@ -10,7 +10,7 @@ from fipy_rafts.wellmixed import solve_well_mixed
 
 
 def test_homogeneous_balance_reference_value():
-    # MODEL.md §9: E = 5 MPa, p_o = 0.8 MPa, W = 0 -> phi ~ 0.84
+    # model guide §9: E = 5 MPa, p_o = 0.8 MPa, W = 0 -> phi ~ 0.84
     J0 = homogeneous_J0(5 / 3, 0.8)
     assert 1 / J0 == pytest.approx(0.8416, abs=5e-4)
 

@@ -1,6 +1,6 @@
 """Monolithic P1 finite-element baseline (scikit-fem data, one Newton solve per step).
 
-Solves the same model as the staggered FiPy solver (MODEL.md) on the same Gmsh
+Solves the same model as the staggered FiPy solver (fipy_rafts/model_guide.md) on the same Gmsh
 triangles, all six fields (u1, u2, ξ, μ_ξ, ζ, μ_ζ) at once with an exact
 Jacobian (complex-step linearisation of pointwise residuals written once).
 

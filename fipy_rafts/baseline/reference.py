@@ -1,4 +1,4 @@
-"""Exact reference solutions of homogeneous states (MODEL.md §9), for checking the baseline.
+"""Exact reference solutions of homogeneous states (model guide §9), for checking the baseline.
 
 Homogeneous deformation F0 = λI (J0 = λ², φ = 1/J0, tr C = 2J0 + J0⁻²).  From
 P0 = G(F0 − φ²F0⁻ᵀ) + Wφ F0⁻ᵀ + 2η(D0 − (φ̇/φ)I)F0⁻ᵀ with F0⁻ᵀ = I/λ, D0 = (λ̇/λ) I and
