@@ -52,7 +52,7 @@ import time
 import traceback
 from pathlib import Path
 
-from .output import RunDirectory, RunFolderError, atomic_write_text
+from .output import RunDirectory, RunFolderError, atomic_write_text, scene_hash
 from .plots import plot_study
 from .simulation import RunStopped, run_scene
 from .study import Study, StudyRun, default_output
@@ -153,7 +153,7 @@ def _earlier_run(run: StudyRun, folder: Path) -> tuple[RunRecord | None, bool]:
         prov = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None, False
-    if prov.get("scene_sha256") != run.scene_sha256:
+    if prov.get("scene_sha256") != run.scene_sha256 and _current_hash(folder) != run.scene_sha256:
         return None, False
     session = prov.get("session", {})
     if session.get("status") == "completed":
@@ -285,8 +285,28 @@ def _parse_cell(text: str):
         return text
 
 
+def _current_hash(folder: Path) -> str | None:
+    """The scene hash of a run folder's resolved scene as this version computes it (None if unreadable).
+
+    A folder written by an earlier version carries that version's hash in its provenance and its name;
+    its scene may differ from today's resolution only by retired keys, which the hash leaves out."""
+    try:
+        return scene_hash((folder / "scene.toml").read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def _run_folder(output: Path, run: StudyRun) -> Path:
-    return output / "runs" / run.label
+    """The run's folder: ``runs/<label>``, or an earlier version's folder of the same run (same label
+    before the hash, same scene hash as computed today) when that one exists instead."""
+    folder = output / "runs" / run.label
+    if folder.exists():
+        return folder
+    stem = run.label.rsplit("__", 1)[0]
+    for other in sorted((output / "runs").glob(f"{stem}__*")):
+        if other.is_dir() and _current_hash(other) == run.scene_sha256:
+            return other
+    return folder
 
 
 # ------------------------------------------------------------------ the sweep

@@ -118,7 +118,9 @@ def read_checkpoint(path, scene_toml_text: str | None = None) -> Checkpoint:
         raise CheckpointError(f"{path}: not a readable fipy_rafts checkpoint ({exc})") from None
     if scene_toml_text is not None:
         new_hash = scene_hash(scene_toml_text, ignore)
-        if new_hash != stored_hash:
+        # the stored text hashed by this version's rules too: a checkpoint of an earlier version whose
+        # scene differs only by retired keys is the same run
+        if new_hash != stored_hash and new_hash != scene_hash(stored_text, ignore):
             diffs = scene_differences(stored_text, scene_toml_text, ignore)
             shown = "; ".join(diffs[:10]) + (f"; ... ({len(diffs)} keys)" if len(diffs) > 10 else "")
             raise CheckpointError(
