@@ -28,8 +28,9 @@ from fipy_rafts.observables import mean_confidence_interval  # noqa: E402
 from fipy_rafts.sweep import read_summary  # noqa: E402
 
 OBSERVABLES = ("activation_time", "max_thickening", "burst_time", "peak_phi_Lo", "raft_equivalent_duration",
-               "raft_fwhm", "raft_viscosity_ratio_resolved", "raft_count@300s", "raft_mean_area@300s",
-               "pattern_wavelength@300s")
+               "raft_fwhm", "raft_viscosity_ratio_resolved", "pattern_wavelength@300s", "pattern_wavelength@445s")
+# raft_count@T and raft_mean_area@T are in the summary too, but the reference scene has no cell with
+# phi above the component threshold (1.1) at its snapshot times: 0 and NaN in every run
 #: observables that must also agree within this relative difference to count as converged
 RELATIVE = {"activation_time": 0.02, "max_thickening": 0.02}
 
@@ -49,34 +50,52 @@ def converged(mean, half, ref_mean, ref_half, name):
     return ok
 
 
+def _value(row, name):
+    v = row.get(name)
+    return v if isinstance(v, float) else math.nan
+
+
 def table(rows, observables):
+    """The Markdown table and the list of settings converged in every observable."""
     keys = settings_of(rows)
+    mesh_key = next(k for k in keys if k.startswith("mesh."))
+    tol_key = next(k for k in keys if k.startswith("time."))
     groups = defaultdict(list)
     for row in rows:
         if row.get("status") == "completed":
-            groups[tuple(row[k] for k in keys)].append(row)
-
-    def order(setting):
-        return tuple(-float(str(v).split()[0]) if v is not None else 0.0 for v in setting)
-
-    settings = sorted(groups, key=order)
-    finest = settings[-1]
-    stats = {s: {name: mean_confidence_interval([r.get(name) if isinstance(r.get(name), float) else math.nan
-                                                 for r in groups[s]]) for name in observables}
+            groups[(row[mesh_key], row[tol_key])].append(row)
+    settings = sorted(groups, key=lambda s: (-s[0], -s[1]))
+    stats = {s: {name: mean_confidence_interval([_value(r, name) for r in groups[s]]) for name in observables}
              for s in settings}
-    lines = ["| " + " | ".join(keys) + " | n | " + " | ".join(observables) + " |",
-             "|" + "---|" * (len(keys) + 1 + len(observables))]
+    wall = {s: mean_confidence_interval([_value(r, "wall_time_s") for r in groups[s]]) for s in settings}
+
+    def mesh_reference(s):      # the finest mesh at the same tolerance
+        same = [x for x in settings if x[1] == s[1]]
+        return min(same, key=lambda x: x[0])
+
+    def tolerance_reference(s):  # the tightest tolerance on the same mesh
+        same = [x for x in settings if x[0] == s[0]]
+        return min(same, key=lambda x: x[1])
+
+    lines = [f"| {mesh_key} | {tol_key} | n | wall [s] | " + " | ".join(observables) + " |",
+             "|" + "---|" * (4 + len(observables))]
+    ok_everywhere = {}
     for s in settings:
-        cells = []
+        cells, ok_all = [], True
         for name in observables:
             mean, half = stats[s][name]
-            if s == finest:
-                mark = "ref"
-            else:
-                mark = "=" if converged(mean, half, *stats[finest][name], name) else "≠"
-            cells.append(f"{mean:.4g} ± {half:.2g} {mark}")
-        lines.append("| " + " | ".join(str(v) for v in s) + f" | {len(groups[s])} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+            marks = []
+            for axis, ref in (("h", mesh_reference(s)), ("tol", tolerance_reference(s))):
+                if ref == s:
+                    continue
+                ok = converged(mean, half, *stats[ref][name], name)
+                ok_all &= ok
+                marks.append(f"{axis}{'=' if ok else '≠'}")
+            cells.append(f"{mean:.4g} ± {half:.2g}" + (f" {' '.join(marks)}" if marks else ""))
+        ok_everywhere[s] = ok_all
+        lines.append(f"| {s[0]:g} | {s[1]:g} | {len(groups[s])} | {wall[s][0]:.0f} ± {wall[s][1]:.0f} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines), [s for s in settings if ok_everywhere[s]]
 
 
 def main(argv=None):
@@ -86,7 +105,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     rows = read_summary(args.summary)
     present = [o for o in args.observables if o in rows[0]]
-    print(table(rows, present))
+    text, converged_settings = table(rows, present)
+    print(text)
+    print()
+    print("marks: h= / h≠ agrees / disagrees with the finest mesh at the same tolerance, tol= / tol≠ with the "
+          "tightest tolerance on the same mesh (mean within the 95 % CI of the difference; activation time and "
+          "max thickening also within 2 %); n = completed runs")
+    print("settings converged in every observable shown: "
+          + (", ".join(f"{h:g} um / {t:g}" for h, t in converged_settings) or "none"))
 
 
 if __name__ == "__main__":
