@@ -92,7 +92,9 @@ def table(rows, observables):
                 ok_all &= ok
                 marks.append(f"{axis}{'=' if ok else '≠'}")
             cells.append(f"{mean:.4g} ± {half:.2g}" + (f" {' '.join(marks)}" if marks else ""))
-        ok_everywhere[s] = ok_all
+        # a setting counts as converged only when it was compared with a finer mesh (the finest mesh of
+        # a tolerance is that tolerance's reference, not a converged setting)
+        ok_everywhere[s] = ok_all and mesh_reference(s) != s
         lines.append(f"| {s[0]:g} | {s[1]:g} | {len(groups[s])} | {wall[s][0]:.0f} ± {wall[s][1]:.0f} | "
                      + " | ".join(cells) + " |")
     return "\n".join(lines), [s for s in settings if ok_everywhere[s]]
@@ -111,7 +113,8 @@ def main(argv=None):
     print("marks: h= / h≠ agrees / disagrees with the finest mesh at the same tolerance, tol= / tol≠ with the "
           "tightest tolerance on the same mesh (mean within the 95 % CI of the difference; activation time and "
           "max thickening also within 2 %); n = completed runs")
-    print("settings converged in every observable shown: "
+    print("settings converged in every observable shown (compared with a finer mesh, and agreeing in every "
+          "comparison): "
           + (", ".join(f"{h:g} um / {t:g}" for h, t in converged_settings) or "none"))
 
 
