@@ -1,5 +1,5 @@
 """Studies and sweeps: study files resolve and validate, the tiny well-mixed study runs, equals plain runs,
-resumes, isolates failures, runs on a 2-worker LocalCluster; every paper study file loads."""
+resumes, isolates failures, runs on a 2-worker LocalCluster (the paper studies: tests/test_paper.py)."""
 import csv
 from pathlib import Path
 
@@ -252,21 +252,3 @@ def test_cli_refuses_an_invalid_study_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "parameters.young_modulus: must be > 0" in err[0]
     assert not out.exists()
-
-
-PAPER = sorted((RUNS / "paper").glob("*.toml"))
-
-
-def test_paper_study_files_exist():
-    names = {p.stem.split("-")[0] for p in PAPER}
-    assert {"A", "B", "CD", "tau", "po", "phiLd"} <= names
-
-
-@pytest.mark.parametrize("path", PAPER, ids=[p.stem for p in PAPER])
-def test_paper_study_loads_and_validates(path):
-    study = load_study(path)
-    assert path.read_text().startswith("# Stud")          # the header says what it reproduces
-    assert study.base.source.endswith("reference.toml")
-    assert study.runs and study.keys
-    assert all(r.scene.scene.model == "full" for r in study.runs)
-    assert len({r.label for r in study.runs}) == len(study.runs)
