@@ -47,6 +47,11 @@ class Sweep:
         study = tomllib.loads((self.folder / "study.toml").read_text())
         self.name = study["study"]["name"]
         self.all_rows = read_summary(self.folder / "summary.csv")
+        for r in self.all_rows:
+            # max phi after t = 0 (the summary's max_phi counts phi = 1 at t = 0): phi_rest (1 + max thickening)
+            rest, thick = r.get("rest_phi"), r.get("max_thickening")
+            r["max_phi_after_start"] = rest * (1 + thick) if isinstance(rest, float) and isinstance(thick, float) \
+                else math.nan
         self.rows = [r for r in self.all_rows if r.get("status") == "completed"]
         self.failed = [r for r in self.all_rows if r.get("status") != "completed"]
         lead = list(self.all_rows[0]) if self.all_rows else []
@@ -125,10 +130,10 @@ def _resolved_viscosity(series, min_fraction=0.02):
 def study_A(sw: Sweep, out: Path):
     E, eta = "parameters.young_modulus", "viscosity.eta0"
     groups = sw.groups(eta, E)
-    body = [[_eta_label(k[0]), f"{k[1]:g}", len(rows), _stat(rows, "max_phi", "{:.3f}"),
-             _stat(rows, "max_thickening", "{:.2f}"), _stat(rows, "max_phi_time", "{:.0f}")]
+    body = [[_eta_label(k[0]), f"{k[1]:g}", len(rows), _stat(rows, "max_phi_after_start", "{:.3f}"),
+             _stat(rows, "max_thickening", "{:.2f}"), _stat(rows, "max_thickening_time", "{:.0f}")]
             for k, rows in groups.items()]
-    table = _markdown(["viscosity", "E [MPa]", "seeds", "max φ", "max φ/φ_rest − 1", "t(max φ) [s]"], body)
+    table = _markdown(["viscosity", "E [MPa]", "seeds", "max φ (t > 0)", "max φ/φ_rest − 1", "t(max φ) [s]"], body)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
     claims = []
     by_eta = defaultdict(list)
@@ -136,21 +141,24 @@ def study_A(sw: Sweep, out: Path):
         by_eta[e].append((mod, rows))
     for e, items in sorted(by_eta.items()):
         xs = [m for m, _ in items]
-        for ax, key in zip(axes, ("max_phi", "max_thickening")):
+        for ax, key in zip(axes, ("max_phi_after_start", "max_thickening")):
             ax.plot(xs, [_mean(r, key) for _, r in items], "o-", label=_eta_label(e))
             for m, r in items:
                 ax.plot([m] * len(r), _values(r, key), ".", color="0.6")
+        absolute = _monotone([_mean(r, "max_phi_after_start") for _, r in items])
+        claims.append((f"max φ grows with E at {_eta_label(e)}", absolute,
+                       ", ".join(f"{m:g} MPa: {_mean(r, 'max_phi_after_start'):.3f}" for m, r in items)))
         grows = _monotone([_mean(r, "max_thickening") for _, r in items])
-        claims.append((f"thickening grows with E at {_eta_label(e)}", grows,
-                       ", ".join(f"{m:g} MPa: {_mean(r, 'max_thickening'):.2f}" for m, r in items)))
+        claims.append((f"max φ/φ_rest − 1 grows with E at {_eta_label(e)}", grows,
+                       ", ".join(f"{m:g} MPa: {_mean(r, 'max_thickening'):.3f}" for m, r in items)))
     axes[0].axhspan(1.2, 1.5, color="C2", alpha=0.15, label="paper φ − 1: 20–50 %")
     axes[1].axhspan(0.2, 0.5, color="C2", alpha=0.15, label="paper: 20–50 %")
-    axes[0].set(xlabel="E [MPa]", ylabel="max φ")
+    axes[0].set(xlabel="E [MPa]", ylabel="max φ (t > 0)")
     axes[1].set(xlabel="E [MPa]", ylabel="max φ / φ_rest − 1")
     axes[0].legend(fontsize=7)
     fig.suptitle("A: largest thickness stretch against E")
     th = _values(sw.rows, "max_thickening")
-    ph = _values(sw.rows, "max_phi")
+    ph = _values(sw.rows, "max_phi_after_start")
     claims.insert(0, ("φ − 1 of 20–50 % (read as max φ − 1)",
                       bool(np.all((ph > 1.2) & (ph < 1.5))) if ph.size else None,
                       f"max φ − 1 from {np.nanmin(ph) - 1:.2f} to {np.nanmax(ph) - 1:.2f}" if ph.size else "no runs"))
@@ -159,7 +167,7 @@ def study_A(sw: Sweep, out: Path):
                       f"from {np.nanmin(th):.2f} to {np.nanmax(th):.2f}" if th.size else "no runs"))
     etas = sorted(by_eta)
     if len(etas) == 2:
-        lo, hi = (dict((m, _mean(r, "max_phi")) for m, r in by_eta[e]) for e in etas)
+        lo, hi = (dict((m, _mean(r, "max_phi_after_start")) for m, r in by_eta[e]) for e in etas)
         diffs = [abs(hi[m] - lo[m]) / lo[m] for m in lo if m in hi]
         claims.append(("the viscosity barely matters (max φ within 5 %)",
                        bool(max(diffs) < 0.05) if diffs else None,
@@ -219,8 +227,8 @@ def study_B(sw: Sweep, out: Path):
 def study_CD(sw: Sweep, out: Path):
     eta = "viscosity.eta0"
     groups = sw.groups(eta)
-    body = [[_eta_label(k[0]), len(r), _stat(r, "activation_time", "{:.0f}"), _stat(r, "max_phi", "{:.3f}"),
-             _stat(r, "max_phi_time", "{:.0f}"), _stat(r, "peak_phi_Lo", "{:.2f}")] for k, r in groups.items()]
+    body = [[_eta_label(k[0]), len(r), _stat(r, "activation_time", "{:.0f}"), _stat(r, "max_phi_after_start", "{:.3f}"),
+             _stat(r, "max_thickening_time", "{:.0f}"), _stat(r, "peak_phi_Lo", "{:.2f}")] for k, r in groups.items()]
     table = _markdown(["case", "seeds", "activation [s]", "max φ", "t(max φ) [s]", "peak φ_Lo"], body)
     fig, ax = plt.subplots(1, 3, figsize=(11, 3.2), layout="constrained")
     for i, (k, rows) in enumerate(groups.items()):
@@ -236,8 +244,8 @@ def study_CD(sw: Sweep, out: Path):
     fig.suptitle("C/D: weak against tough membranes")
     keys = list(groups)
     act = [_mean(groups[k], "activation_time") for k in keys]
-    mphi = [_mean(groups[k], "max_phi") for k in keys]
-    tphi = [_mean(groups[k], "max_phi_time") for k in keys]
+    mphi = [_mean(groups[k], "max_phi_after_start") for k in keys]
+    tphi = [_mean(groups[k], "max_thickening_time") for k in keys]
     claims = [
         ("the same GPCR kinetics (activation within 5 %)",
          bool(max(act) - min(act) < 0.05 * min(act)) if act else None, ", ".join(f"{a:.0f} s" for a in act)),
@@ -251,7 +259,7 @@ def study_tau(sw: Sweep, out: Path):
     tau = "viscosity.tau"
     groups = sw.groups(tau)
     body = [[f"{k[0]:g}", len(r), _stat(r, "raft_viscosity_ratio_resolved", "{:.2f}"),
-             _stat(r, "raft_viscosity_ratio_resolved_time", "{:.0f}"), _stat(r, "max_phi", "{:.3f}"),
+             _stat(r, "raft_viscosity_ratio_resolved_time", "{:.0f}"), _stat(r, "max_phi_after_start", "{:.3f}"),
              _stat(r, "peak_phi_Lo", "{:.2f}")] for k, r in groups.items()]
     table = _markdown(["τ", "seeds", "peak η̄_raft/η0 (φ_Lo ≥ min fraction)", "its time [s]", "max φ",
                        "peak φ_Lo"], body)
@@ -277,7 +285,7 @@ def study_tau(sw: Sweep, out: Path):
 def study_po(sw: Sweep, out: Path):
     po = "parameters.outer_pressure"
     groups = sw.groups(po)
-    obs = (("raft_viscosity_ratio_resolved", "peak η̄_raft/η0", "{:.2f}"), ("max_phi", "max φ", "{:.3f}"),
+    obs = (("raft_viscosity_ratio_resolved", "peak η̄_raft/η0", "{:.2f}"), ("max_phi_after_start", "max φ (t > 0)", "{:.3f}"),
            ("max_thickening", "max φ/φ_rest − 1", "{:.2f}"), ("peak_phi_Lo", "peak φ_Lo", "{:.2f}"))
     body = [[f"{k[0]:g}", len(r)] + [_stat(r, o, f) for o, _, f in obs] for k, r in groups.items()]
     table = _markdown(["p_o [MPa]", "seeds"] + [lab for _, lab, _ in obs], body)
