@@ -3,7 +3,7 @@
     OMP_NUM_THREADS=1 python runs/paper/calibrate.py            # search, table, write runs/paper/base.toml
     OMP_NUM_THREADS=1 python runs/paper/calibrate.py --check    # recompute the stored values, write nothing
 
-Cost: about 20 s on one core (well-mixed ODEs and 1D construction, no spatial run).
+Cost: about 2.5 min on one core (some 150 evaluations of the cheap models below, no spatial run).
 
 The closures the paper leaves open (model guide §4), and only these, are fitted:
 
@@ -19,23 +19,23 @@ Cheap models (fipy_rafts.wellmixed, fipy_rafts.stability):
 
 1. Kinetics: the well-mixed ODEs give mean xi(t), zeta(t); the GPCR activation time is the peak of mean xi.
    The kinetics do not depend on E_ref or r (reactions see no mechanics), so Q and theta set it alone.
-2. Raft cores: two coexisting homogeneous phases (matrix, core) of the tilted double well. Each phase
-   carries the homogeneous membrane balance G (J0 - J0^-2) + W/J0 = p_o/K_r (model guide §9) at its own
-   composition, so the bulk chemical potential is mu(n) = f'(n) - w_xi (phi(n) - 1), phi = 1/J0 (zeta
-   uniform at its well-mixed value). A stationary Cahn-Hilliard profile has a uniform K_r mu = lambda
-   (the flux is on K_r mu) and, integrating gamma n'' against n' across the interface, the equal-area
-   rule  integral_a^b (mu(n) - lambda/K_r(n)) dn = 0  between the outer roots a < b of K_r mu = lambda.
-   b is the raft core: its phi, J0, tr C, K_r, eta/eta0 = K_r (1 + tau (tr C - 3)) (the raft viscosity of
-   the time series, core value) and the area-stiffness margin G (1 + 2/J0^3) - W/J0^2 (snap-through when
-   it reaches 0). The lever rule (mean xi - a)/(b - a) gives the raft area fraction; times the raft
-   selector at the core, (1 + tanh(chi (phi_b - phi_bar)))/2, it is the proxy of phi_Lo.
-   The phases are free (incoherent): a raft embedded in the disk is thickened less (linear theory: W/(4G)
-   instead of W/(3G)), so the core phi is an upper estimate; `--validate` compares with coarse runs.
+2. Raft cores: the phases that coexist at the mean composition. Each phase carries the homogeneous membrane
+   balance G (J0 - J0^-2) + W/J0 = p_o/K_r (model guide §9) at its own composition, and
+   g(xi, zeta) = f(xi) + f(zeta) + min_J0 [G/2 (tr C - 3) - W (phi - 1) - (p_o/K_r) ln J0] is the bulk free
+   energy whose gradient is the model's mu_i = f'(n_i) - w_i (phi - 1). Its lower convex hull (the common
+   tangent plane) gives the coexisting phases and, by the lever rule, their area fractions. The richest phase
+   is the raft core: its phi, J0, tr C, K_r, eta/eta0 = K_r (1 + tau (tr C - 3)) (the raft viscosity of the
+   time series, at the core) and the area-stiffness margin G (1 + 2/J0^3) - W/J0^2 (snap-through at 0).
+   The phase fractions times the raft selector (1 + tanh(chi (phi - phi_bar)))/2 give the proxy of phi_Lo(t).
+   The phases are free (incoherent) and K_r enters only through p_o/K_r (the stationary state has K_r mu
+   uniform, not mu); against spatial runs the core phi agrees to 2-5 % (README, "Reproducing the paper").
 3. Linear stability (fipy_rafts.stability.fastest_mode): the rest state must be stable and the state at
    the peak of mean xi unstable (rafts form) at every E of the studies.
 
-Objective: weighted squared residuals of the targets below (paper, model guide §8), plus penalties for the
-constraints; search: a grid over (E_ref, r) and, for the kinetics, a 2D least squares in (Q, theta).
+Objective: the squared scaled misfits of TARGETS (paper, model guide §8; zero inside a range), plus penalties
+for the constraints. Search: a grid over (E_ref, r) at the reference ligand, a least-squares fit of (Q, theta)
+(activation time and peak phi_Lo), then the grid again at the fitted ligand. `--check` repeats the search and
+exits 1 if the result differs from base.toml.
 """
 from __future__ import annotations
 
@@ -66,8 +66,6 @@ TARGETS = {
     "thickening": (0.2, 0.5),          # phi_core/phi_rest - 1 at E = 2 and 13 MPa, growing with E (§8.1)
     "peak_phi_Lo": 0.25,               # E = 5 MPa: phi_Ld = 0.75, the middle of the phi_Ld figure's span 0.5-1 (§8.6)
 }
-#: reported, not fitted (no closure reaches them: see the README, "Reproducing the paper")
-REPORTED = {"lifespan_soft": 10.0, "lifespan_stiff": 100.0, "soft_gone": 800.0}
 GRID_EREF = tuple(float(e) for e in range(10, 23))
 GRID_R = (1.0, 1.15, 1.35, 1.5)
 CORE_MODULI = (2.0, 5.0, 13.0)         # E at which the cores are constructed (the ends and the reference)
@@ -149,8 +147,8 @@ def homogeneous_stretch_many(G, p_o, W, Kr):
 
 
 def bulk_phase(scene, xi, zeta):
-    """Homogeneous phases at compositions (xi, zeta) (arrays): W, K_r, J0, phi, mu_xi, mechanical energy,
-    area-stiffness margin G (1 + 2/J0^3) - W/J0^2 (snap-through at 0)."""
+    """Homogeneous phases at compositions (xi, zeta) (arrays): W, K_r, J0, phi, the bulk free energy g and
+    the area-stiffness margin G (1 + 2/J0^3) - W/J0^2 (snap-through at 0)."""
     P, ic = scene.parameters, scene.initial
     w_xi, w_zeta = P.couplings
     G, p_o = P.shear_modulus, P.outer_pressure
@@ -536,14 +534,16 @@ def main(argv=None) -> int:
     print(table(values, ref_values))
     print("\nthe five best (E_ref, r) of the last grid: " + "; ".join(
         f"{c.E_ref:g} MPa, {c.r:g}: cost {k:.3g}" for k, c, _ in rows[:5]))
-    life = [achieved(e)["lifespan_E2"] for k, c, e in rows if e["per_E"][2.0]["core"]]
-    print(f"lever-rule lifespan at E = 2 MPa over the grid (closures with rafts): {min(life):.0f}-{max(life):.0f} s"
-          if life else "no closure of the grid gives rafts at E = 2 MPa")
+    for E in CORE_MODULI:   # the lifespan no closure of the grid brings to the paper's 10-100 s
+        life = [e["per_E"][E]["lifespan"] for _, _, e in rows if e["per_E"][E]["lifespan"] > 0]
+        print(f"lever-rule lifespan at E = {E:g} MPa over the last grid: " +
+              (f"{min(life):.0f}-{max(life):.0f} s where rafts form, none in {len(rows) - len(life)} of {len(rows)}"
+               if life else f"no rafts in any of {len(rows)}"))
     tau = fr.load_scene(REFERENCE).viscosity.tau
     print("\nwhat the law needs on a homogeneous state (eta/eta0 = K_r (1 + tau (tr C - 3))):")
     needs = []
     for ratio in (4.0, 10.0):
-        for kr in (1.0, values["core_Kr_E5"]):
+        for kr in sorted({1.0, values["core_Kr_E5"], ref_values["core_Kr_E5"]}):
             n = law_needs(tau, ratio, kr)
             needs.append(n)
             print(f"  {ratio:g}x with K_r = {kr:.3f}: tr C = {n['trC']:.4f}, J0 = {n['J0']:.4f}, phi = {n['phi']:.4f}")

@@ -120,6 +120,16 @@ def _eta_label(eta_MPa_s):
     return f"η0 = {eta_MPa_s * MPa_s_to_Pa_s:g} Pa·s"
 
 
+def _xi_rich_fraction(sw: Sweep, row, t: float, level: float = 0.5) -> float:
+    """Area fraction (reference areas) with ξ > level in the run's snapshot at time t (NaN without one)."""
+    for path in sw.snapshots(row):
+        s = fr.read_snapshot(path)
+        if abs(s["t"] - t) < 1e-6:
+            a = s["cell_areas"]
+            return float(a[s["fields"]["xi"] > level].sum() / a.sum())
+    return math.nan
+
+
 def _resolved_viscosity(series, min_fraction=0.02):
     """η̄_raft/η0 where rafts are resolved (φ_Lo ≥ min_fraction), NaN elsewhere."""
     lo = np.asarray(series["phi_Lo"], dtype=float)
@@ -178,15 +188,22 @@ def study_A(sw: Sweep, out: Path):
 def study_B(sw: Sweep, out: Path):
     E = "parameters.young_modulus"
     groups = sw.groups(E)
+    for rows in groups.values():
+        for r in rows:
+            r["xi_rich_800"] = _xi_rich_fraction(sw, r, 800.0)
+            r["xi_rich_last"] = _xi_rich_fraction(sw, r, r.get("t_end") or math.nan)
     body = [[f"{k[0]:g}", len(r), _stat(r, "activation_time", "{:.0f}"), _stat(r, "raft_lifespan", "{:.0f}"),
-             _stat(r, "peak_phi_Lo", "{:.2f}"), _stat(r, "raft_fwhm", "{:.0f}")] for k, r in groups.items()]
+             _stat(r, "peak_phi_Lo", "{:.2f}"), _stat(r, "xi_rich_800", "{:.3f}"), _stat(r, "xi_rich_last", "{:.3f}")]
+            for k, r in groups.items()]
     table = _markdown(["E [MPa]", "seeds", "activation [s]", "lifespan (φ_Lo > 0.05) [s]", "peak φ_Lo",
-                       "FWHM of φ_Lo [s]"], body)
+                       "area ξ > 0.5 at 800 s", "area ξ > 0.5 at the end"], body)
     mods = [k[0] for k in groups]
     act = [_mean(r, "activation_time") for r in groups.values()]
     life = [_mean(r, "raft_lifespan") for r in groups.values()]
+    rich800 = [_mean(r, "xi_rich_800") for r in groups.values()]
+    rich_end = [_mean(r, "xi_rich_last") for r in groups.values()]
     # the maps: xi at the snapshot times, seed of the first row, three moduli (smallest, middle, largest)
-    pick = [mods[0], mods[len(mods) // 2], mods[-1]] if len(mods) >= 3 else mods
+    pick = [mods[0], 5.0 if 5.0 in mods else mods[len(mods) // 2], mods[-1]] if len(mods) >= 3 else mods
     maps = [(m, groups[(m,)][0]) for m in dict.fromkeys(pick)]
     times = max((len(sw.snapshots(r)) for _, r in maps), default=0)
     fig = plt.figure(figsize=(9, 3.2 + 2.0 * len(maps)), layout="constrained")
@@ -217,9 +234,17 @@ def study_B(sw: Sweep, out: Path):
         ("activation ≈ 430 s at the softest E", abs(act[0] - 430) < 30 if act else None,
          f"{act[0]:.0f} s at {mods[0]:g} MPa" if act else "—"),
         ("stiffer → later activation", _monotone(act), ", ".join(f"{a:.0f}" for a in act)),
-        ("lifespan ≈ 10 s when soft", (life[0] < 30) if life else None, f"{life[0]:.0f} s" if life else "—"),
-        ("stiffer → longer lifespan, up to ≈ 100 s", (_monotone(life) and max(life) < 300) if life else None,
-         ", ".join(f"{v:.0f}" for v in life)),
+        ("lifespan ≈ 10 s when soft (rafts present)", (0 < life[0] < 30) if life else None,
+         f"{life[0]:.0f} s at {mods[0]:g} MPa" + (" (no raft: φ_Lo never above the threshold)" if life and life[0] == 0
+                                                 else "") if life else "—"),
+        ("stiffer → longer lifespan", _monotone(life), ", ".join(f"{v:.0f}" for v in life)),
+        ("the stiff lifespan is ≈ 100 s (50–200 s)", (50 <= life[-1] <= 200) if life else None,
+         f"{life[-1]:.0f} s at {mods[-1]:g} MPa" if life else "—"),
+        ("soft ξ-rich islands nearly gone by 800 s (area ξ > 0.5 below 0.05 at the softest E)",
+         (rich800[0] < 0.05) if rich800 and math.isfinite(rich800[0]) else None,
+         ", ".join(f"{m:g} MPa: {v:.3f}" for m, v in zip(mods, rich800))),
+        ("stiffer → more persistent islands (area ξ > 0.5 at the end grows with E)", _monotone(rich_end)
+         if rich_end else None, ", ".join(f"{m:g} MPa: {v:.3f}" for m, v in zip(mods, rich_end))),
     ]
     return fig, table, claims
 
