@@ -475,15 +475,18 @@ def write_base(closures: Closures, path: Path = BASE):
         f"#   density_ratio              = {closures.r:g}        (reference scene: "
         f"{data['parameters'].get('density_ratio', 1.35)})\n"
         f"#   ligand.amount_ratio        = {closures.Q:g}       (reference scene: {data['ligand']['amount_ratio']})\n"
-        f"#   ligand.kernel_scale        = {closures.theta:g} s     (reference scene: {data['ligand']['kernel_scale']})\n"
+        f"#   ligand.kernel_scale        = {closures.theta:g} s     (reference scene: "
+        f"{data['ligand']['kernel_scale']})\n"
         "# Everything else is runs/reference.toml.\n\n")
+    parameters = {**data["parameters"], "coupling_reference_modulus": f"{closures.E_ref:g} MPa",
+                  "density_ratio": closures.r}
     body = (
         "[scene]\n"
         "name = \"paper-base\"\n"
         "model = \"full\"\n"
         "description = \"calibrated base scene of the paper studies (runs/paper/calibrate.py)\"\n\n"
         f"[mesh]\n{_table(data['mesh'])}\n"
-        f"[parameters]\n{_table({**data['parameters'], 'coupling_reference_modulus': f'{closures.E_ref:g} MPa', 'density_ratio': closures.r})}\n"
+        f"[parameters]\n{_table(parameters)}\n"
         f"[viscosity]\n{_table(data['viscosity'])}\n"
         f"[ligand]\n{_table({**data['ligand'], 'amount_ratio': closures.Q, 'kernel_scale': f'{closures.theta:g} s'})}\n"
         f"[initial]\n{_table(data['initial'])}\n"

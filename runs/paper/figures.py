@@ -143,7 +143,8 @@ def study_A(sw: Sweep, out: Path):
     body = [[_eta_label(k[0]), f"{k[1]:g}", len(rows), _stat(rows, "max_phi_after_start", "{:.3f}"),
              _stat(rows, "max_thickening", "{:.2f}"), _stat(rows, "max_thickening_time", "{:.0f}")]
             for k, rows in groups.items()]
-    table = _markdown(["viscosity", "E [MPa]", "seeds", "max φ (t > 0)", "max φ/φ_rest − 1", "t(max φ) [s]"], body)
+    table = _markdown(["viscosity", "E [MPa]", "seeds", "max φ (t > 0)", "max φ/φ_rest − 1", "t(max φ) [s]"],
+                      body)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
     claims = []
     by_eta = defaultdict(list)
@@ -171,7 +172,8 @@ def study_A(sw: Sweep, out: Path):
     ph = _values(sw.rows, "max_phi_after_start")
     claims.insert(0, ("φ − 1 of 20–50 % (read as max φ − 1)",
                       bool(np.all((ph > 1.2) & (ph < 1.5))) if ph.size else None,
-                      f"max φ − 1 from {np.nanmin(ph) - 1:.2f} to {np.nanmax(ph) - 1:.2f}" if ph.size else "no runs"))
+                      f"max φ − 1 from {np.nanmin(ph) - 1:.2f} to {np.nanmax(ph) - 1:.2f}"
+                      if ph.size else "no runs"))
     claims.insert(1, ("20–50 % read over the rest state (max φ/φ_rest − 1)",
                       bool(np.all((th > 0.2) & (th < 0.5))) if th.size else None,
                       f"from {np.nanmin(th):.2f} to {np.nanmax(th):.2f}" if th.size else "no runs"))
@@ -252,9 +254,21 @@ def study_B(sw: Sweep, out: Path):
 def study_CD(sw: Sweep, out: Path):
     eta = "viscosity.eta0"
     groups = sw.groups(eta)
-    body = [[_eta_label(k[0]), len(r), _stat(r, "activation_time", "{:.0f}"), _stat(r, "max_phi_after_start", "{:.3f}"),
-             _stat(r, "max_thickening_time", "{:.0f}"), _stat(r, "peak_phi_Lo", "{:.2f}")] for k, r in groups.items()]
-    table = _markdown(["case", "seeds", "activation [s]", "max φ", "t(max φ) [s]", "peak φ_Lo"], body)
+    for rows in groups.values():
+        for r in rows:     # from the series: a tough membrane never ends its creep (no max_thickening)
+            s = sw.series(r)
+            t, phi = np.asarray(s["t"], dtype=float), np.asarray(s["phi_max"], dtype=float)
+            k = int(np.argmax(np.where(t > 0, phi, -np.inf)))
+            r["max_phi_series"], r["max_phi_series_time"] = float(phi[k]), float(t[k])
+            # the raft thickening over the membrane mean, free of the slow creep of a tough membrane
+            excess = phi - np.asarray(s["phi_mean"], dtype=float)
+            j = int(np.nanargmax(excess))
+            r["excess"], r["excess_time"] = float(excess[j]), float(t[j])
+    body = [[_eta_label(k[0]), len(r), _stat(r, "activation_time", "{:.0f}"), _stat(r, "max_phi_series", "{:.3f}"),
+             _stat(r, "max_phi_series_time", "{:.0f}"), _stat(r, "excess", "{:.3f}"),
+             _stat(r, "excess_time", "{:.0f}"), _stat(r, "peak_phi_Lo", "{:.2f}")] for k, r in groups.items()]
+    table = _markdown(["case", "seeds", "activation [s]", "max φ (t > 0)", "t(max φ) [s]", "max (max φ − mean φ)",
+                       "its time [s]", "peak φ_Lo"], body)
     fig, ax = plt.subplots(1, 3, figsize=(11, 3.2), layout="constrained")
     for i, (k, rows) in enumerate(groups.items()):
         for j, r in enumerate(rows):
@@ -269,13 +283,14 @@ def study_CD(sw: Sweep, out: Path):
     fig.suptitle("C/D: weak against tough membranes")
     keys = list(groups)
     act = [_mean(groups[k], "activation_time") for k in keys]
-    mphi = [_mean(groups[k], "max_phi_after_start") for k in keys]
-    tphi = [_mean(groups[k], "max_thickening_time") for k in keys]
+    mphi = [_mean(groups[k], "excess") for k in keys]
+    tphi = [_mean(groups[k], "excess_time") for k in keys]
     claims = [
         ("the same GPCR kinetics (activation within 5 %)",
          bool(max(act) - min(act) < 0.05 * min(act)) if act else None, ", ".join(f"{a:.0f} s" for a in act)),
-        ("tough → weaker thickening", _monotone(mphi, increasing=False), ", ".join(f"{v:.3f}" for v in mphi)),
-        ("tough → slower (later max φ)", _monotone(tphi), ", ".join(f"{v:.0f} s" for v in tphi)),
+        ("tough → weaker thickening (max φ − mean φ)", _monotone(mphi, increasing=False),
+         ", ".join(f"{v:.3f}" for v in mphi)),
+        ("tough → slower (later peak of max φ − mean φ)", _monotone(tphi), ", ".join(f"{v:.0f} s" for v in tphi)),
     ]
     return fig, table, claims
 
@@ -310,7 +325,8 @@ def study_tau(sw: Sweep, out: Path):
 def study_po(sw: Sweep, out: Path):
     po = "parameters.outer_pressure"
     groups = sw.groups(po)
-    obs = (("raft_viscosity_ratio_resolved", "peak η̄_raft/η0", "{:.2f}"), ("max_phi_after_start", "max φ (t > 0)", "{:.3f}"),
+    obs = (("raft_viscosity_ratio_resolved", "peak η̄_raft/η0", "{:.2f}"),
+           ("max_phi_after_start", "max φ (t > 0)", "{:.3f}"),
            ("max_thickening", "max φ/φ_rest − 1", "{:.2f}"), ("peak_phi_Lo", "peak φ_Lo", "{:.2f}"))
     body = [[f"{k[0]:g}", len(r)] + [_stat(r, o, f) for o, _, f in obs] for k, r in groups.items()]
     table = _markdown(["p_o [MPa]", "seeds"] + [lab for _, lab, _ in obs], body)
