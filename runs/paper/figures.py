@@ -285,11 +285,13 @@ def study_CD(sw: Sweep, out: Path):
     act = [_mean(groups[k], "activation_time") for k in keys]
     mphi = [_mean(groups[k], "excess") for k in keys]
     tphi = [_mean(groups[k], "excess_time") for k in keys]
+    tmax = [_mean(groups[k], "max_phi_series_time") for k in keys]
     claims = [
         ("the same GPCR kinetics (activation within 5 %)",
          bool(max(act) - min(act) < 0.05 * min(act)) if act else None, ", ".join(f"{a:.0f} s" for a in act)),
         ("tough → weaker thickening (max φ − mean φ)", _monotone(mphi, increasing=False),
          ", ".join(f"{v:.3f}" for v in mphi)),
+        ("tough → slower (later max φ)", _monotone(tmax), ", ".join(f"{v:.0f} s" for v in tmax)),
         ("tough → slower (later peak of max φ − mean φ)", _monotone(tphi), ", ".join(f"{v:.0f} s" for v in tphi)),
     ]
     return fig, table, claims
