@@ -350,16 +350,19 @@ def study_po(sw: Sweep, out: Path):
 def study_phiLd(sw: Sweep, out: Path):
     Q, n = "ligand.amount_ratio", "ligand.spot_count"
     rows = sw.rows
-    body = [[f"{r.get(n) if r.get(n) is not None else r.get('case')}", f"{r[Q]:g}", f"{r.get('seed')}",
+    def plain(v):
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+    body = [[plain(r.get(n) if r.get(n) is not None else r.get("case")), f"{r[Q]:g}", plain(r.get("seed")),
              f"{1 - r['peak_phi_Lo']:.2f}", f"{r['raft_viscosity_ratio_resolved']:.2f}"
              if math.isfinite(r.get("raft_viscosity_ratio_resolved", math.nan)) else "—"]
-            for r in sorted(rows, key=lambda r: (str(r.get("case")), r[Q], r.get("seed") or 0))]
+            for r in sorted(rows, key=lambda r: (r.get(n) or 0, r[Q], r.get("seed") or 0))]
     table = _markdown(["pattern (spots)", "Q_L/Q", "seed", "φ_Ld = 1 − peak φ_Lo", "peak η̄_raft/η0"], body)
     fig, ax = plt.subplots(figsize=(6, 3.4), layout="constrained")
     cases = defaultdict(list)
     for r in rows:
         cases[r.get("case") or r.get(n)].append(r)
-    for i, (c, rs) in enumerate(sorted(cases.items(), key=lambda kv: str(kv[0]))):
+    for i, (c, rs) in enumerate(cases.items()):
         ax.plot(1 - _values(rs, "peak_phi_Lo"), _values(rs, "raft_viscosity_ratio_resolved"), "o", color=f"C{i}",
                 label=str(c))
     ax.set(xlabel="φ_Ld = 1 − peak φ_Lo", ylabel="peak η̄_raft/η0 (raft-selector mean with K_r)")
