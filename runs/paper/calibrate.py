@@ -71,6 +71,11 @@ GRID_R = (1.0, 1.15, 1.35, 1.5)
 CORE_MODULI = (2.0, 5.0, 13.0)         # E at which the cores are constructed (the ends and the reference)
 
 
+#: the package's homogeneous elastic state J0(G, p_o, W, K_r) (model guide §9): fipy_rafts.homogeneous_J0, named
+#: homogeneous_stretch in earlier versions of the package (the one place this script names it)
+homogeneous_J0 = getattr(fr, "homogeneous_J0", None) or fr.homogeneous_stretch
+
+
 # ------------------------------------------------------------------ the scene with given closures
 @dataclasses.dataclass(frozen=True)
 class Closures:
@@ -120,7 +125,7 @@ _GRID = np.round(np.arange(-0.2, 1.6001, 0.02), 6)
 
 
 def homogeneous_stretch_many(G, p_o, W, Kr):
-    """fipy_rafts.homogeneous_stretch over arrays W, K_r (NaN where it has no stable root).
+    """The package's homogeneous J0 (:data:`homogeneous_J0`) over arrays W, K_r (NaN where it has no stable root).
 
     The same rule, vectorised: the positive real roots of G J^3 - (p_o/K_r) J^2 + W J - G = 0 (eigenvalues
     of the companion matrices), the stable ones (G (1 + 2/J^3) - W/J^2 > 0), the one closest to 1, three
@@ -299,7 +304,7 @@ def evaluate(closures: Closures, base=None, kin=None) -> dict:
             tt = t[every]
             lo = np.array([_phi_lo(s, co, x, z) for x, z in zip(xi[every], zeta[every])])
             above = lo > s.observables.lifespan_threshold
-            phi_rest = 1.0 / fr.homogeneous_stretch(s.parameters.shear_modulus, s.parameters.outer_pressure)
+            phi_rest = 1.0 / homogeneous_J0(s.parameters.shear_modulus, s.parameters.outer_pressure)
             d.update(core=core, phi_rest=phi_rest,
                      thickening=(core["phi_core"] / phi_rest - 1) if core else 0.0,
                      peak_phi_Lo=float(lo.max()), lifespan=float(above.sum() * (tt[1] - tt[0])),
