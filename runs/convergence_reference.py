@@ -5,10 +5,12 @@ grid keys are the settings (cell size, tolerance, ...) and whose seeds form the 
 Markdown table: per setting and observable the ensemble mean ± the half width of its 95 % Student-t
 confidence interval, and a verdict.
 
-Rule: an observable is *converged* at a setting when the difference of its ensemble mean from the
-finest setting's (the last row: smallest cell size, then smallest tolerance) lies within the 95 %
-CI of that difference (√(CI₁² + CI₂²)); for the activation time and the max thickening the means
-must also agree within 2 %.  ``=`` marks converged, ``≠`` not, ``ref`` the finest setting.
+Rule: an observable is *converged* at a setting when the 95 % Student-t CI of its per-seed
+differences from the reference setting (the same seeds: each seed draws the same spot pattern at
+every resolution) contains 0; for the activation time and the max thickening the mean difference
+must also be within 2 % of the reference.  Two references: the finest mesh at the same tolerance
+(mark ``h``) and the tightest tolerance on the same mesh (mark ``tol``).  A setting is converged when
+it was compared with a finer mesh and agrees in every comparison.
 
 Run::
 
@@ -40,13 +42,25 @@ def settings_of(rows):
     return keys
 
 
-def converged(mean, half, ref_mean, ref_half, name):
-    if not (math.isfinite(mean) and math.isfinite(ref_mean)):
+def paired_difference(rows, ref_rows, name):
+    """Mean and 95 % CI half width of the per-seed differences (setting − reference) over the seeds
+    both settings completed, their number, and the reference's mean over those seeds."""
+    ref_by_seed = {r["seed"]: _value(r, name) for r in ref_rows}
+    pairs = [(_value(r, name), ref_by_seed[r["seed"]]) for r in rows if r["seed"] in ref_by_seed]
+    pairs = [(a, b) for a, b in pairs if math.isfinite(a) and math.isfinite(b)]
+    if not pairs:
+        return math.nan, math.nan, 0, math.nan
+    mean, half = mean_confidence_interval([a - b for a, b in pairs])
+    return mean, half, len(pairs), sum(b for _, b in pairs) / len(pairs)
+
+
+def converged(diff, half, ref_mean, name):
+    """The rule: the paired difference's CI contains 0 (and within RELATIVE of the reference)."""
+    if not (math.isfinite(diff) and math.isfinite(half)):
         return False
-    width = math.hypot(half if math.isfinite(half) else 0.0, ref_half if math.isfinite(ref_half) else 0.0)
-    ok = abs(mean - ref_mean) <= width
+    ok = abs(diff) <= half
     if name in RELATIVE:
-        ok = ok and abs(mean - ref_mean) <= RELATIVE[name] * abs(ref_mean)
+        ok = ok and abs(diff) <= RELATIVE[name] * abs(ref_mean)
     return ok
 
 
@@ -88,9 +102,11 @@ def table(rows, observables):
             for axis, ref in (("h", mesh_reference(s)), ("tol", tolerance_reference(s))):
                 if ref == s:
                     continue
-                ok = converged(mean, half, *stats[ref][name], name)
+                diff, dhalf, npair, ref_mean = paired_difference(groups[s], groups[ref], name)
+                ok = converged(diff, dhalf, ref_mean, name)
                 ok_all &= ok
-                marks.append(f"{axis}{'=' if ok else '≠'}")
+                rel = f"{100 * diff / abs(ref_mean):+.1f}%" if math.isfinite(diff) and ref_mean else "n/a"
+                marks.append(f"{axis}{'=' if ok else '≠'}({rel}, n={npair})")
             cells.append(f"{mean:.4g} ± {half:.2g}" + (f" {' '.join(marks)}" if marks else ""))
         # a setting counts as converged only when it was compared with a finer mesh (the finest mesh of
         # a tolerance is that tolerance's reference, not a converged setting)
@@ -111,8 +127,9 @@ def main(argv=None):
     print(text)
     print()
     print("marks: h= / h≠ agrees / disagrees with the finest mesh at the same tolerance, tol= / tol≠ with the "
-          "tightest tolerance on the same mesh (mean within the 95 % CI of the difference; activation time and "
-          "max thickening also within 2 %); n = completed runs")
+          "tightest tolerance on the same mesh: the 95 % CI of the per-seed differences over the seeds both "
+          "completed (n) contains 0, and for the activation time and the max thickening the mean difference "
+          "(in brackets, relative to the reference) is within 2 %; n in the third column = completed runs")
     print("settings converged in every observable shown (compared with a finer mesh, and agreeing in every "
           "comparison): "
           + (", ".join(f"{h:g} um / {t:g}" for h, t in converged_settings) or "none"))
