@@ -467,37 +467,50 @@ def verdict(rows, observables=ENSEMBLE_OBSERVABLES, contender="staggered", basel
 
     For each of the contender's rungs with error e (ensemble mean), the baseline's wall time at e
     (:func:`wall_at_error`: the cheapest baseline rung at least as accurate, or the log–log
-    interpolation between its rungs) over the contender's.  Returns {observable: list of (error,
-    contender wall, baseline wall, speed-up)} and the lines of text that say it.
+    interpolation between its rungs) over the contender's: kind ``equal``.  Where e lies below
+    every error the baseline reached, its most accurate run's time gives a lower bound of the
+    speed-up (kind ``at least``); where the baseline reached an error below every contender rung,
+    the contender's most accurate run gives an upper bound (kind ``at most``).  The contender wins
+    clearly when every ``equal`` and ``at least`` speed-up is ≥ :data:`CLEAR_SPEEDUP` and the
+    baseline reached no error the contender did not; the baseline, the other way round.
+
+    Returns {observable: list of (error, contender wall, baseline wall, speed-up, kind)} and the
+    lines of text that say it.
     """
     out, lines = {}, []
     for name in observables:
         pts = {s: [(r["wall"][0], r[f"{name}_err"][0]) for r in rows if r["solver"] == s and not r["reference"]]
                for s in (contender, baseline)}
+        env_c, env_b = _envelope(pts[contender]), _envelope(pts[baseline])
         result = []
-        for w, e in _envelope(pts[contender]):
-            wb = wall_at_error(pts[baseline], e)
-            result.append((e, w, wb, wb / w if math.isfinite(wb) else math.nan))
+        if env_c and env_b:
+            for w, e in env_c:
+                wb = wall_at_error(pts[baseline], e)
+                if math.isfinite(wb):
+                    result.append((e, w, wb, wb / w, "equal"))
+                else:
+                    result.append((e, w, env_b[-1][0], env_b[-1][0] / w, "at least"))
+            for wb, e in env_b:
+                if e < env_c[-1][1]:
+                    result.append((e, env_c[-1][0], wb, wb / env_c[-1][0], "at most"))
+        result.sort(key=lambda x: -x[0])
         out[name] = result
-        common = [x for x in result if math.isfinite(x[3])]
-        best_b = min((e for _, e in _envelope(pts[baseline])), default=math.nan)
-        best_c = min((e for _, e in _envelope(pts[contender])), default=math.nan)
-        if common:
-            lo, hi = min(x[3] for x in common), max(x[3] for x in common)
-            if lo >= CLEAR_SPEEDUP:
-                say = f"{contender} >= {CLEAR_SPEEDUP:g}x faster at every common error ({lo:.1f}-{hi:.1f}x)"
-            elif hi < 1 / CLEAR_SPEEDUP:
-                say = f"{baseline} >= {CLEAR_SPEEDUP:g}x faster at every common error ({1 / hi:.1f}-{1 / lo:.1f}x)"
-            else:
-                say = f"speed-up of {contender} {lo:.2f}-{hi:.2f}x at the common errors: no clear winner"
-            where = ", ".join(f"{x[3]:.2f}x at {x[0]:.2g}" for x in common)
-            lines.append(f"{name}: {say} [{where}]")
+        if not result:
+            lines.append(f"{name}: no errors to compare")
+            continue
+        kinds = {k: [x[3] for x in result if x[4] == k] for k in ("equal", "at least", "at most")}
+        for_c = kinds["equal"] + kinds["at least"]
+        for_b = kinds["equal"] + kinds["at most"]
+        if for_c and all(r >= CLEAR_SPEEDUP for r in for_c) and not kinds["at most"]:
+            say = f"{contender} >= {CLEAR_SPEEDUP:g}x faster at equal error"
+        elif for_b and all(r <= 1 / CLEAR_SPEEDUP for r in for_b) and not kinds["at least"]:
+            say = f"{baseline} >= {CLEAR_SPEEDUP:g}x faster at equal error"
         else:
-            lines.append(f"{name}: no common error (best {contender} {best_c:.2g}, best {baseline} {best_b:.2g})")
-        if math.isfinite(best_c) and math.isfinite(best_b) and (best_c < best_b / CLEAR_SPEEDUP
-                                                               or best_b < best_c / CLEAR_SPEEDUP):
-            lines[-1] += (f"; only {contender if best_c < best_b else baseline} reaches "
-                          f"{min(best_b, best_c):.2g}")
+            say = "no clear winner at equal error"
+        sign = {"equal": "", "at least": ">= ", "at most": "<= "}
+        parts = ", ".join(f"{sign[k]}{r:.2f}x at {e:.2g}" for e, _, _, r, k in result)
+        lines.append(f"{name}: {say} (speed-up of {contender}: {parts}; >= / <=: only "
+                     f"{contender} / {baseline} reached that error)")
     return out, lines
 
 

@@ -109,3 +109,20 @@ def test_ensemble_on_a_small_scene_runs_both_solvers_and_pairs_each_seed_with_it
     assert stag[1.0] < stag[1.4]
     path = plot_ensemble_work_precision(rows, tmp_path / "wp.png", observables=names)
     assert path.stat().st_size > 1000
+
+
+def test_verdict_bounds_the_speed_up_where_only_one_solver_reached_the_error():
+    # staggered: (1 s, 0.1), (4 s, 0.01); monolithic: (3 s, 0.1) and its best (9 s, 0.05)
+    def rows_of(points):
+        recs = [_record(s, hf, w, {"burst_time": e}, seed) for seed in (1, 2)
+                for s, pts in points.items() for hf, (w, e) in zip((2.0, 1.0), pts)]
+        return aggregate_ensemble(recs, observables=("burst_time",))
+    rows = rows_of({"staggered": [(1.0, 0.1), (4.0, 0.01)], "monolithic": [(3.0, 0.1), (9.0, 0.05)]})
+    speed, lines = verdict(rows, observables=("burst_time",))
+    assert [(round(x[3], 9), x[4]) for x in speed["burst_time"]] == [(3.0, "equal"), (2.25, "at least")]
+    assert "staggered >= 2x faster" in lines[0] and ">= 2.25x at 0.01" in lines[0]
+    # the baseline alone reaches 0.001: only an upper bound there, so no clear winner
+    rows = rows_of({"staggered": [(1.0, 0.1), (4.0, 0.01)], "monolithic": [(3.0, 0.1), (9.0, 0.001)]})
+    speed, lines = verdict(rows, observables=("burst_time",))
+    assert speed["burst_time"][-1][4] == "at most" and speed["burst_time"][-1][3] == pytest.approx(2.25)
+    assert "no clear winner" in lines[0]
