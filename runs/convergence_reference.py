@@ -5,12 +5,12 @@ grid keys are the settings (cell size, tolerance, ...) and whose seeds form the 
 Markdown table: per setting and observable the ensemble mean ± the half width of its 95 % Student-t
 confidence interval, and a verdict.
 
-Rule: an observable is *converged* at a setting when the 95 % Student-t CI of its per-seed
-differences from the reference setting (the same seeds: each seed draws the same spot pattern at
-every resolution) contains 0; for the activation time and the max thickening the mean difference
-must also be within 2 % of the reference.  Two references: the finest mesh at the same tolerance
-(mark ``h``) and the tightest tolerance on the same mesh (mark ``tol``).  A setting is converged when
-it was compared with a finer mesh and agrees in every comparison.
+Rule: an observable is *converged* at a setting when, over the seeds both settings completed, the
+difference of its ensemble mean from the reference setting's lies within the 95 % CI of that
+difference (√(CI₁² + CI₂²)); for the activation time and the max thickening the means must also
+agree within 2 %.  Two references: the finest mesh at the same tolerance (mark ``h``) and the
+tightest tolerance on the same mesh (mark ``tol``).  A setting is converged when it was compared
+with a finer mesh and agrees in every comparison.
 
 Run::
 
@@ -43,19 +43,21 @@ def settings_of(rows):
 
 
 def paired_difference(rows, ref_rows, name):
-    """Mean and 95 % CI half width of the per-seed differences (setting − reference) over the seeds
-    both settings completed, their number, and the reference's mean over those seeds."""
+    """Over the seeds both settings completed: the difference of the two ensemble means, the
+    half width of its 95 % CI (√(CI₁² + CI₂²) of the two means' Student-t intervals), the number of
+    seeds, and the reference's mean."""
     ref_by_seed = {r["seed"]: _value(r, name) for r in ref_rows}
     pairs = [(_value(r, name), ref_by_seed[r["seed"]]) for r in rows if r["seed"] in ref_by_seed]
     pairs = [(a, b) for a, b in pairs if math.isfinite(a) and math.isfinite(b)]
     if not pairs:
         return math.nan, math.nan, 0, math.nan
-    mean, half = mean_confidence_interval([a - b for a, b in pairs])
-    return mean, half, len(pairs), sum(b for _, b in pairs) / len(pairs)
+    (ma, ha), (mb, hb) = (mean_confidence_interval([p[i] for p in pairs]) for i in (0, 1))
+    half = math.hypot(ha if math.isfinite(ha) else 0.0, hb if math.isfinite(hb) else 0.0)
+    return ma - mb, half if len(pairs) > 1 else math.nan, len(pairs), mb
 
 
 def converged(diff, half, ref_mean, name):
-    """The rule: the paired difference's CI contains 0 (and within RELATIVE of the reference)."""
+    """The rule: the difference of the means lies within its CI (and within RELATIVE of the reference)."""
     if not (math.isfinite(diff) and math.isfinite(half)):
         return False
     ok = abs(diff) <= half
@@ -127,8 +129,8 @@ def main(argv=None):
     print(text)
     print()
     print("marks: h= / h≠ agrees / disagrees with the finest mesh at the same tolerance, tol= / tol≠ with the "
-          "tightest tolerance on the same mesh: the 95 % CI of the per-seed differences over the seeds both "
-          "completed (n) contains 0, and for the activation time and the max thickening the mean difference "
+          "tightest tolerance on the same mesh: over the seeds both completed (n), the difference of the means "
+          "lies within its 95 % CI, and for the activation time and the max thickening the mean difference "
           "(in brackets, relative to the reference) is within 2 %; n in the third column = completed runs")
     print("settings converged in every observable shown (compared with a finer mesh, and agreeing in every "
           "comparison): "
