@@ -334,7 +334,7 @@ def test_a_damaged_mesh_cache_file_is_rebuilt(tmp_path, monkeypatch):
     (["initial.noise=0.01", "initial.noise_seed=-1"], ["initial.noise_seed: must be >= 0"]),
     (["ligand.pattern='file'", "ligand.pattern_file='no/such.npy'"], ["ligand.pattern_file", "no such file"]),
     (["scene.name='../../x'"], ["scene.name: must be a plain name"]),
-    (["scene.name='/tmp/abs'"], ["scene.name: must be a plain name"]),
+    (["scene.name='/srv/abs'"], ["scene.name: must be a plain name"]),
     (["scene.name=''"], ["scene.name: must be a plain name"]),
     (["scene.name='.hidden'"], ["scene.name: must be a plain name"]),
     (["parameters.young_modulus=1e308"], ["parameters.young_modulus: must be <= 1e+06 MPa"]),

@@ -94,9 +94,9 @@ def test_cited_documents_are_in_the_repository():
 
 def test_the_checks_find_what_they_look_for(tmp_path):
     # the patterns on text that has each kind of reference
-    text = "see `runs/demos/membrane.py`, tests/test_nothing.py and runs/paper/; MODEL.md §6; shared/X.md."
+    text = "see `runs/demos/membrane.py`, tests/test_nothing.py and runs/paper/; NOTES.md §6; elsewhere/X.md."
     assert set(PATH.findall(text)) == {"runs/demos/membrane.py", "tests/test_nothing.py", "runs/paper/"}
-    assert DOCUMENT.findall(text) == ["MODEL.md", "X.md"]
+    assert DOCUMENT.findall(text) == ["NOTES.md", "X.md"]
     assert LINK.findall(markdown_prose("[a](b) `[c](d)`\n\n    [e](f)\n```\n[g](h)\n```\n")) == ["b"]
     assert LINK.findall("a [guide](fipy_rafts/model_guide.md#6-units) and [web](https://x.org)") == [
         "fipy_rafts/model_guide.md#6-units", "https://x.org"]
