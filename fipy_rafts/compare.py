@@ -40,8 +40,7 @@ from .baseline import MonolithicSolver
 from .mesh import build_mesh
 from .observables import TimeSeriesSummary, mean_confidence_interval, state_observables
 from .output import atomic_path
-from .simulation import RunStopped, Simulation
-from .stability import rest_phi_and_creep_time
+from .simulation import RunStopped, Simulation, series_summary
 from .stepper import StepStop
 
 log = logging.getLogger(__name__)
@@ -335,12 +334,7 @@ def seed_scene(scene, seed: int):
 
 def run_summary(run: SolverRun, scene) -> dict:
     """The run summary's observables of one in-memory run (the same numbers ``fipy-rafts run`` reports)."""
-
-    obs = scene.observables
-    rest_phi, creep_time = rest_phi_and_creep_time(scene)
-    s = TimeSeriesSummary.from_series(run.series, obs.lifespan_threshold, min_raft_fraction=obs.min_raft_fraction,
-                                      rest_phi=rest_phi, creep_time=creep_time)
-    return {k: v for k, v in s.to_dict().items() if not isinstance(v, (list, tuple))}
+    return series_summary(run.series, scene)
 
 
 def relative_error(value, reference) -> float:

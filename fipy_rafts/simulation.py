@@ -31,7 +31,7 @@ from .wellmixed import solve_well_mixed
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS", "RESTART_MAY_CHANGE"]
+__all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS", "RESTART_MAY_CHANGE", "series_summary"]
 
 #: extra time-series columns of spatial runs (solver statistics)
 STEP_COLUMNS = ("sweeps", "mechanics_iterations", "rejected", "error_estimate", "wall_time")
@@ -47,7 +47,9 @@ class RunStopped(RuntimeError):
     """The run stopped early; the message is the diagnosis, the last good state is saved."""
 
 
-def _summary(series, scene) -> dict:
+def series_summary(series, scene) -> dict:
+    """The run summary's scalar observables of a time series (:class:`TimeSeriesSummary` with the
+    scene's observable settings and its rest state)."""
     obs = scene.observables
     rest_phi, creep_time = rest_phi_and_creep_time(scene)
     s = TimeSeriesSummary.from_series(series, obs.lifespan_threshold, min_raft_fraction=obs.min_raft_fraction,
@@ -60,7 +62,7 @@ def _well_mixed_session(scene, run: RunDirectory, wall0: float) -> dict:
     model = scene.scene.model
     extra = _run_well_mixed(scene, run)
     series = read_timeseries(run.timeseries_path)
-    summary = {"model": model, **extra, **_summary(series, scene)}
+    summary = {"model": model, **extra, **series_summary(series, scene)}
     if scene.output.figures:
         from .plots import plot_timeseries
         plot_timeseries(run.timeseries_path, run.figures_dir / "timeseries.png", title=scene.scene.name)
@@ -447,7 +449,7 @@ class Simulation:
         if self.run is not None:
             self.writer.close()
             series = read_timeseries(self.run.timeseries_path)
-            summary.update(_summary(series, self.scene))
+            summary.update(series_summary(series, self.scene))
             if self.scene.mesh.shape == "disk":           # snapshots written before a restart
                 for path in sorted(self.run.snapshots_dir.glob("t*.npz")):
                     snap = read_snapshot(path)
