@@ -38,7 +38,7 @@ import numpy as np
 
 from .baseline import MonolithicSolver
 from .mesh import build_mesh
-from .observables import TimeSeriesSummary, mean_confidence_interval, state_observables
+from .observables import TimeSeriesSummary, cell_adjacency, mean_confidence_interval, state_observables
 from .output import atomic_path
 from .simulation import RunStopped, Simulation, series_summary
 from .stepper import StepStop
@@ -123,11 +123,12 @@ def run_monolithic(scene, mesh, times) -> SolverRun:
 
     rows, fields = [], {}
     observe_seconds = [0.0]
+    adjacency = cell_adjacency(mesh.cell_faces)
 
     def observe(solver, info):
         t_obs = time.perf_counter()
         f = solver.cell_fields()
-        row = state_observables(scene.observables, solver.prm.law, f["area"], f)
+        row = state_observables(scene.observables, solver.prm.law, f["area"], f, adjacency=adjacency)
         row["t"] = solver.t
         rows.append(row)
         for t in times:

@@ -62,7 +62,7 @@ __all__ = ["raft_selector", "snapshot_observables", "state_observables", "free_e
            "TIME_SERIES_COLUMNS", "peak_time", "time_above", "intervals_above", "TimeSeriesSummary",
            "full_width_half_maximum", "equivalent_duration", "cell_adjacency", "raft_components",
            "StructureFactor", "pattern_observables", "PATTERN_COLUMNS", "MIN_RAFT_FRACTION", "BURST_THRESHOLD",
-           "first_crossing",
+           "first_crossing", "RICH_LEVEL",
            "mean_confidence_interval"]
 
 #: keys of :func:`snapshot_observables`, in CSV order
@@ -72,6 +72,9 @@ SNAPSHOT_COLUMNS = (
     "xi_min", "xi_max", "xi_mean", "xi_total",
     "zeta_min", "zeta_max", "zeta_mean", "zeta_total",
     "trC_max", "Kr_min", "free_energy",
+    "matrix_viscosity_ratio", "membrane_viscosity_ratio",
+    "xi_rich_area_fraction", "zeta_rich_area_fraction", "raft_xi_rich_fraction", "raft_zeta_rich_fraction",
+    "xi_rich_domains", "zeta_rich_domains",
 )
 
 #: a complete time-series row: time, step, then the snapshot observables
@@ -85,6 +88,10 @@ MIN_RAFT_FRACTION = 0.01
 
 #: max ξ above which GPCR-rich domains have formed (the summary's ``burst_time``)
 BURST_THRESHOLD = 0.6
+
+#: a cell is GPCR-rich where ξ > this, MRP-rich where ζ > this (the middle of the double well's two
+#: minima 0 and 1); used by the domain columns of :func:`snapshot_observables`
+RICH_LEVEL = 0.5
 
 
 def first_crossing(t, y, level) -> float:
@@ -137,15 +144,25 @@ def _area_stats(prefix: str, values: np.ndarray, areas: np.ndarray, total_area: 
 
 def snapshot_observables(cell_areas, xi, zeta, phi, trC, Kr, *, eta0: float, tau: float,
                          raft_threshold: float = 1.1, raft_sharpness: float = 50.0,
-                         eta=None, free_energy: float | None = None) -> dict:
+                         eta=None, free_energy: float | None = None, adjacency=None) -> dict:
     """Scalar observables of one state, from cell arrays (model guide §7).
 
-    With f_c = f(φ_c) (:func:`raft_selector`) and cell areas |T_c|::
+    With f_c = f(φ_c) (:func:`raft_selector`), g_c = 2 − f_c (the disordered-membrane weight),
+    e_c = K_r,c η_c (η_c = η0 [1 + τ (tr C_c − 3)] unless ``eta`` is given) and cell areas |T_c|::
 
         A_raft        = Σ f_c |T_c|
-        η̄_raft/η0     = Σ f_c K_r,c [1 + τ (tr C_c − 3)] |T_c| / A_raft
+        η̄_raft/η0     = Σ f_c e_c |T_c| / (η0 A_raft)            raft viscosity
+        η̄_Ld/η0       = Σ g_c e_c |T_c| / (η0 Σ g_c |T_c|)       matrix (disordered) viscosity
+        ⟨η⟩/η0        = Σ e_c |T_c| / (η0 |Ω|)                   membrane mean viscosity
         φ_Lo          = A_raft / (2 |Ω|),   |Ω| = Σ |T_c|,   φ_Ld = 1 − φ_Lo
         ξ_mean        = Σ ξ_c |T_c| / |Ω|,  ξ_total = Σ ξ_c |T_c|   (same for ζ, φ)
+
+    and the GPCR- and MRP-rich domains (ξ > :data:`RICH_LEVEL`, ζ > :data:`RICH_LEVEL`)::
+
+        xi_rich_area_fraction    = Σ_{ξ_c > 1/2} |T_c| / |Ω|               (same for ζ)
+        raft_xi_rich_fraction    = Σ_{ξ_c > 1/2} f_c |T_c| / A_raft        share of the raft area
+        xi_rich_domains          number of connected (face-sharing) components of the
+                                 GPCR-rich cells (needs ``adjacency``; NaN without it)
 
     Parameters
     ----------
@@ -161,19 +178,21 @@ def snapshot_observables(cell_areas, xi, zeta, phi, trC, Kr, *, eta0: float, tau
     raft_threshold, raft_sharpness : float
         φ̄ and χ of the raft selector.
     eta : array_like (n,), optional
-        Cell viscosities of any other law (MPa·s); when given,
-        η̄_raft = Σ f K_r η |T| / A_raft replaces the strain-sensitive formula
-        and the ratio is η̄_raft/η0 (NaN if η0 = 0).
+        Cell viscosities of any other law (MPa·s); when given, e_c = K_r,c η_c replaces the
+        strain-sensitive formula and the ratios are against η0 (NaN if η0 = 0).
     free_energy : float, optional
         Total free energy computed by the caller (e.g. with :func:`free_energy`);
         NaN when not given.
+    adjacency : sparse matrix (n, n), optional
+        The cells' face adjacency (:func:`cell_adjacency`) for the domain counts.
 
     Returns
     -------
     dict
         Floats under the keys of :data:`SNAPSHOT_COLUMNS`.  ``raft_viscosity``
         is η̄_raft in MPa·s; ``raft_viscosity_ratio`` is η̄_raft/η0.  If the
-        selector underflows to 0 on every cell (A_raft = 0) both are NaN.
+        selector underflows to 0 on every cell (A_raft = 0) both are NaN, and so
+        are the raft shares of the rich cells.
     """
     areas = np.asarray(cell_areas, dtype=float)
     n = areas.shape[0]
@@ -191,28 +210,48 @@ def snapshot_observables(cell_areas, xi, zeta, phi, trC, Kr, *, eta0: float, tau
     raft_area = float(np.dot(f, areas))
     out = {"raft_area": raft_area}
     if eta is None:
-        weight = Kr * (1.0 + tau * (trC - 3.0))
-        ratio = float(np.dot(f * weight, areas)) / raft_area if raft_area > 0 else math.nan
-        out["raft_viscosity"] = eta0 * ratio
-        out["raft_viscosity_ratio"] = ratio
+        scale = 1.0                                    # ratios of K_r [1 + τ (tr C − 3)] directly
+        weighted = Kr * (1.0 + tau * (trC - 3.0))
     else:
-        eta = cells(eta, "eta")
-        mean_eta = float(np.dot(f * Kr * eta, areas)) / raft_area if raft_area > 0 else math.nan
-        out["raft_viscosity"] = mean_eta
-        out["raft_viscosity_ratio"] = mean_eta / eta0 if eta0 > 0 else math.nan
+        scale = 1.0 / eta0 if eta0 > 0 else math.nan
+        weighted = Kr * cells(eta, "eta")
+    raft_mean = float(np.dot(f * weighted, areas)) / raft_area if raft_area > 0 else math.nan
+    out["raft_viscosity_ratio"] = raft_mean * scale
+    out["raft_viscosity"] = raft_mean * eta0 if eta is None else raft_mean
+    disordered = 2.0 - f
+    disordered_area = float(np.dot(disordered, areas))
+    out["matrix_viscosity_ratio"] = (float(np.dot(disordered * weighted, areas)) / disordered_area * scale
+                                     if disordered_area > 0 else math.nan)
+    out["membrane_viscosity_ratio"] = float(np.dot(weighted, areas)) / total_area * scale
     out["phi_Lo"] = raft_area / (2.0 * total_area)
     out["phi_Ld"] = 1.0 - out["phi_Lo"]
     _area_stats("phi", phi, areas, total_area, out, with_total=False)
     _area_stats("xi", xi, areas, total_area, out)
     _area_stats("zeta", zeta, areas, total_area, out)
+    for name, values in (("xi", xi), ("zeta", zeta)):
+        rich = values > RICH_LEVEL
+        out[f"{name}_rich_area_fraction"] = float(areas[rich].sum()) / total_area
+        out[f"raft_{name}_rich_fraction"] = (float(np.dot(f[rich], areas[rich])) / raft_area
+                                             if raft_area > 0 else math.nan)
+        out[f"{name}_rich_domains"] = (float(_component_count(adjacency, np.flatnonzero(rich)))
+                                       if adjacency is not None else math.nan)
     out["trC_max"] = float(trC.max())
     out["Kr_min"] = float(Kr.min())
     out["free_energy"] = math.nan if free_energy is None else float(free_energy)
     return {k: out[k] for k in SNAPSHOT_COLUMNS}
 
 
+def _component_count(adjacency, inside) -> int:
+    """Connected components of the cells ``inside`` under the face ``adjacency``."""
+    if inside.size == 0:
+        return 0
+    from scipy.sparse.csgraph import connected_components
+    count, _ = connected_components(adjacency[inside][:, inside], directed=False)
+    return int(count)
+
+
 def state_observables(settings, law, cell_areas, fields: Mapping[str, np.ndarray],
-                      free_energy: float | None = None) -> dict:
+                      free_energy: float | None = None, adjacency=None) -> dict:
     """:func:`snapshot_observables` of one state of either solver, with the viscosity law's η.
 
     Parameters
@@ -225,11 +264,13 @@ def state_observables(settings, law, cell_areas, fields: Mapping[str, np.ndarray
         (η(tr C) of ``law`` per cell: any registered law is reported as it is)
     free_energy : float, optional
         The total free energy (:func:`free_energy`), NaN when not given.
+    adjacency : sparse matrix, optional
+        The cells' face adjacency (:func:`cell_adjacency`) for the domain counts (NaN without).
     """
     return snapshot_observables(cell_areas, fields["xi"], fields["zeta"], fields["phi"], fields["trC"],
                                 fields["Kr"], eta0=law.reference, tau=0.0, eta=fields["eta"],
                                 raft_threshold=settings.raft_threshold, raft_sharpness=settings.raft_sharpness,
-                                free_energy=free_energy)
+                                free_energy=free_energy, adjacency=adjacency)
 
 
 def free_energy(cell_areas, xi, zeta, phi, trC, *, shear_modulus: float, epsilon: float,
@@ -525,6 +566,15 @@ def time_above(t, y, threshold: float) -> float:
     return float(sum(b - a for a, b in intervals_above(t, y, threshold)))
 
 
+def _interpolate(t, y, at: float) -> float:
+    """y at time ``at`` by linear interpolation between the two samples around it (NaN if either is
+    NaN, if ``at`` is NaN or outside the samples)."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    if not (t.size and math.isfinite(at)) or at < t[0] or at > t[-1]:
+        return math.nan
+    return float(np.interp(at, t, y))
+
+
 def _finite_samples(t, y):
     """The samples (t, y) with finite t and y, as float arrays."""
     t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
@@ -622,6 +672,26 @@ class TimeSeriesSummary:
     burst_time : float
         The first time max ξ exceeds :data:`BURST_THRESHOLD` (GPCR-rich domains have formed),
         interpolated linearly between samples (NaN if it never does).
+    max_phi_after_creep, max_phi_after_creep_time : float
+        Largest max φ over the samples with t > t_creep (``max_phi`` counts the unloaded φ = 1 at t = 0).
+    raft_lifespan_longest, raft_lifespan_end : float
+        The longest of the ``raft_intervals`` and the end of the last one (NaN without one): after
+        it φ_Lo stays below ``lifespan_threshold``.
+    raft_threshold : float
+        φ̄ of the raft selector (given).
+    raft_duration_longest, raft_duration_total, raft_duration_count : float
+        The intervals in which rafts exist, max φ > φ̄ (:func:`intervals_above`): the longest, their
+        sum and their number.
+    raft_first_time, raft_last_time : float
+        Start of the first and end of the last of those intervals (NaN without rafts).
+    raft_viscosity_ratio_at_activation, matrix_viscosity_ratio_at_activation : float
+        η̄_raft/η0 and η̄_Ld/η0 at the activation time (linear interpolation between samples).
+    raft_matrix_viscosity_ratio_at_activation : float
+        Their ratio η̄_raft/η̄_Ld: above 1 when the rafts are the more viscous part.
+    raft_matrix_viscosity_ratio_resolved, raft_matrix_viscosity_ratio_resolved_time : float
+        Peak of η̄_raft/η̄_Ld over the samples with φ_Lo ≥ ``min_raft_fraction``.
+    membrane_viscosity_ratio_at_peak_phi_Lo : float
+        ⟨η⟩/η0 of the whole membrane at the peak of φ_Lo.
     """
     activation_time: float
     activation_value: float
@@ -649,18 +719,37 @@ class TimeSeriesSummary:
     max_thickening: float = math.nan
     max_thickening_time: float = math.nan
     burst_time: float = math.nan
+    max_phi_after_creep: float = math.nan
+    max_phi_after_creep_time: float = math.nan
+    raft_lifespan_longest: float = math.nan
+    raft_lifespan_end: float = math.nan
+    raft_threshold: float = 1.1
+    raft_duration_longest: float = math.nan
+    raft_duration_total: float = math.nan
+    raft_duration_count: float = math.nan
+    raft_first_time: float = math.nan
+    raft_last_time: float = math.nan
+    raft_viscosity_ratio_at_activation: float = math.nan
+    matrix_viscosity_ratio_at_activation: float = math.nan
+    raft_matrix_viscosity_ratio_at_activation: float = math.nan
+    raft_matrix_viscosity_ratio_resolved: float = math.nan
+    raft_matrix_viscosity_ratio_resolved_time: float = math.nan
+    membrane_viscosity_ratio_at_peak_phi_Lo: float = math.nan
 
     @classmethod
     def from_series(cls, series: Mapping[str, Sequence[float]], lifespan_threshold: float = 0.05,
                     min_raft_fraction: float = MIN_RAFT_FRACTION, rest_phi: float = math.nan,
-                    creep_time: float = 0.0) -> "TimeSeriesSummary":
+                    creep_time: float = 0.0, raft_threshold: float = 1.1) -> "TimeSeriesSummary":
         """Build from columns (e.g. :func:`fipy_rafts.output.read_timeseries`).
 
         Needs ``t``, ``xi_mean``, ``xi_max``, ``phi_Lo``, ``raft_viscosity_ratio``
         and ``phi_max``; a missing column gives NaN entries.  ``min_raft_fraction``: the smallest
         φ_Lo at which η̄_raft/η0 counts for ``raft_viscosity_ratio_resolved``; ``rest_phi``: φ_rest
         of ``max_thickening`` (e.g. 1/J0 of :func:`fipy_rafts.homogeneous.homogeneous_J0` at
-        W = 0, K_r = 1), over the samples with t > ``creep_time`` (default: all but t = 0).
+        W = 0, K_r = 1), over the samples with t > ``creep_time`` (default: all but t = 0);
+        ``raft_threshold``: φ̄, above which max φ means rafts exist (the raft durations).  The
+        viscosity columns ``matrix_viscosity_ratio`` and ``membrane_viscosity_ratio`` are optional
+        (NaN entries without them).
         """
         t = np.asarray(series["t"], dtype=float)
 
@@ -686,6 +775,19 @@ class TimeSeriesSummary:
         resolved = np.where(phi_lo >= min_raft_fraction, col("raft_viscosity_ratio"), np.nan)
         res_t, res_v = plain_max(resolved)
         thick_t, thick_v = plain_max(np.where(t > creep_time, col("phi_max") / rest_phi - 1.0, np.nan))
+        after_t, after_v = plain_max(np.where(t > creep_time, col("phi_max"), np.nan))
+        phi_max = col("phi_max")
+        ok = np.isfinite(phi_max)
+        rafts = intervals_above(t[ok], phi_max[ok], raft_threshold)
+        durations = [b - a for a, b in rafts]
+        raft_visc = col("raft_viscosity_ratio")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            contrast = raft_visc / col("matrix_viscosity_ratio")        # η̄_raft / η̄_Ld
+        rm_t, rm_v = plain_max(np.where(phi_lo >= min_raft_fraction, contrast, np.nan))
+
+        def at_act(y):
+            return _interpolate(t, y, act_t)
+
         return cls(activation_time=act_t, activation_value=act_v, activation_time_max_xi=actm_t,
                    max_xi_peak=actm_v, raft_lifespan=float(sum(b - a for a, b in intervals)),
                    raft_intervals=intervals, lifespan_threshold=float(lifespan_threshold),
@@ -698,7 +800,19 @@ class TimeSeriesSummary:
                    raft_viscosity_ratio_resolved_time=res_t, rest_phi=float(rest_phi),
                    creep_time=float(creep_time), max_thickening=thick_v, burst_time=first_crossing(
                        t, col("xi_max"), BURST_THRESHOLD),
-                   max_thickening_time=thick_t)
+                   max_thickening_time=thick_t,
+                   max_phi_after_creep=after_v, max_phi_after_creep_time=after_t,
+                   raft_lifespan_longest=max((b - a for a, b in intervals), default=0.0),
+                   raft_lifespan_end=intervals[-1][1] if intervals else math.nan,
+                   raft_threshold=float(raft_threshold), raft_duration_longest=max(durations, default=0.0),
+                   raft_duration_total=float(sum(durations)), raft_duration_count=float(len(durations)),
+                   raft_first_time=rafts[0][0] if rafts else math.nan,
+                   raft_last_time=rafts[-1][1] if rafts else math.nan,
+                   raft_viscosity_ratio_at_activation=at_act(raft_visc),
+                   matrix_viscosity_ratio_at_activation=at_act(col("matrix_viscosity_ratio")),
+                   raft_matrix_viscosity_ratio_at_activation=at_act(contrast),
+                   raft_matrix_viscosity_ratio_resolved=rm_v, raft_matrix_viscosity_ratio_resolved_time=rm_t,
+                   membrane_viscosity_ratio_at_peak_phi_Lo=_interpolate(t, col("membrane_viscosity_ratio"), lo_t))
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

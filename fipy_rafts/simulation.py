@@ -53,7 +53,8 @@ def series_summary(series, scene) -> dict:
     obs = scene.observables
     rest_phi, creep_time = rest_phi_and_creep_time(scene)
     s = TimeSeriesSummary.from_series(series, obs.lifespan_threshold, min_raft_fraction=obs.min_raft_fraction,
-                                      rest_phi=rest_phi, creep_time=creep_time).to_dict()
+                                      rest_phi=rest_phi, creep_time=creep_time,
+                                      raft_threshold=obs.raft_threshold).to_dict()
     return {k: v for k, v in s.items() if not isinstance(v, (list, tuple))}
 
 
@@ -121,6 +122,7 @@ class Simulation:
         #: pattern observables (raft count, mean raft area, wavelength) at the snapshot times
         self.patterns = {}
         self._pattern_tools = None
+        self._adjacency = None
         self.series = []
         #: (state arrays, metadata) of the last accepted, written step (see ``_capture``)
         self._committed = None
@@ -370,7 +372,7 @@ class Simulation:
         t0 = time.perf_counter()
         f = self.fields()
         row = state_observables(self.scene.observables, self.law, self.mesh.cell_areas, f,
-                                free_energy=self.free_energy(f))
+                                free_energy=self.free_energy(f), adjacency=self.adjacency)
         row.update(t=self.t, dt=dt, sweeps=info.sweeps if info else 0,
                    mechanics_iterations=info.mechanics_iterations if info else 0,
                    rejected=self.rejected_since_last, error_estimate=getattr(self, "last_err", 0.0),
@@ -403,12 +405,19 @@ class Simulation:
             self._last_log = now
         self.timing["write"] += time.perf_counter() - t0
 
+    @property
+    def adjacency(self):
+        """The cells' face adjacency (:func:`~fipy_rafts.observables.cell_adjacency`), built at first use."""
+        if self._adjacency is None:
+            self._adjacency = cell_adjacency(self.mesh.cell_faces)
+        return self._adjacency
+
     def pattern(self, fields=None) -> dict:
         """Raft count, mean raft area and the dominant wavelength of ξ now
         (:func:`observables.pattern_observables`; the mesh operators are built at the first call)."""
         if self._pattern_tools is None:
             m = self.mesh
-            self._pattern_tools = (cell_adjacency(m.cell_faces),
+            self._pattern_tools = (self.adjacency,
                                    StructureFactor(m.vertices, m.triangles, self.scene.mesh.radius, m.cell_areas))
         f = self.fields() if fields is None else fields
         adjacency, structure = self._pattern_tools

@@ -307,3 +307,95 @@ def test_first_crossing_and_burst_time():
     series = {"t": t, "xi_mean": np.array([0.1, 0.2, 0.3, 0.2]), "xi_max": np.array([0.1, 0.3, 0.9, 1.0]),
               "phi_Lo": np.zeros(4), "raft_viscosity_ratio": np.ones(4), "phi_max": np.ones(4)}
     assert TimeSeriesSummary.from_series(series).burst_time == pytest.approx(1.5)
+
+
+# ------------------------------------------------------------------ matrix viscosity, rich domains, durations
+def test_matrix_and_membrane_viscosity_of_a_half_raft_disk(mesh):
+    """Rafts (φ = 1.6, f = 2) on x > 0 with tr C − 3 = 0.2, the matrix (φ = 0.6, f = 0) on x < 0 with
+    tr C − 3 = 0.05: by hand, raft η/η0 = 1 + 0.2 τ, matrix 1 + 0.05 τ, membrane mean their area
+    average (K_r = 1); with K_r = 0.5 in the matrix only the matrix and the mean halve there."""
+    x = mesh.cell_centers[:, 0]
+    right = x > 0
+    phi = np.where(right, 1.6, 0.6)
+    trC = np.where(right, 3.2, 3.05)
+    share = mesh.cell_areas[right].sum() / mesh.area
+    obs = observe(mesh, phi=phi, trC=trC)
+    assert obs["raft_viscosity_ratio"] == pytest.approx(1 + 0.2 * TAU, rel=1e-12)
+    assert obs["matrix_viscosity_ratio"] == pytest.approx(1 + 0.05 * TAU, rel=1e-12)
+    assert obs["membrane_viscosity_ratio"] == pytest.approx(
+        share * (1 + 0.2 * TAU) + (1 - share) * (1 + 0.05 * TAU), rel=1e-12)
+    kr = np.where(right, 1.0, 0.5)
+    obs = observe(mesh, phi=phi, trC=trC, Kr=kr)
+    assert obs["matrix_viscosity_ratio"] == pytest.approx(0.5 * (1 + 0.05 * TAU), rel=1e-12)
+    # any law through ``eta``: the same weights, against eta0
+    eta = ETA0 * np.where(right, 7.0, 2.0)
+    obs = observe(mesh, phi=phi, eta=eta)
+    assert obs["raft_viscosity_ratio"] == pytest.approx(7.0, rel=1e-12)
+    assert obs["matrix_viscosity_ratio"] == pytest.approx(2.0, rel=1e-12)
+    assert obs["raft_viscosity"] == pytest.approx(7.0 * ETA0, rel=1e-12)
+
+
+def test_rich_domains_counted_and_sized(mesh):
+    """Two GPCR-rich discs and one MRP-rich disc (radius 0.8 µm, far apart), the MRP disc thick:
+    counts 2 and 1, areas 2 π r² and π r² (to the cells' resolution of the disc edges), and the
+    rafts entirely MRP-rich; without an adjacency the counts are NaN."""
+    c = mesh.cell_centers
+    r = 0.8
+
+    def disc(x0, y0):
+        return (c[:, 0] - x0) ** 2 + (c[:, 1] - y0) ** 2 < r ** 2
+
+    xi = np.where(disc(-2.5, 0.0) | disc(2.5, 0.0), 1.0, 0.05)
+    zeta_disc = disc(0.0, 2.5)
+    zeta = np.where(zeta_disc, 0.95, 0.01)
+    phi = np.where(zeta_disc, 1.4, 0.9)
+    adjacency = cell_adjacency(mesh.cell_faces)
+    obs = observe(mesh, phi=phi, xi=xi, zeta=zeta, adjacency=adjacency)
+    assert obs["xi_rich_domains"] == 2 and obs["zeta_rich_domains"] == 1
+    assert obs["xi_rich_area_fraction"] * mesh.area == pytest.approx(2 * math.pi * r ** 2, rel=0.15)
+    assert obs["zeta_rich_area_fraction"] * mesh.area == pytest.approx(math.pi * r ** 2, rel=0.15)
+    # the selector's tail in the thin membrane, f(0.9) = 2/(1 + e^20), is the only raft weight elsewhere
+    a_disc = mesh.cell_areas[zeta_disc].sum()
+    tail = (mesh.area - a_disc) * 2 / (1 + math.exp(20.0))
+    assert obs["raft_zeta_rich_fraction"] == pytest.approx(a_disc * 2 / (a_disc * 2 + tail), rel=1e-6)
+    assert obs["raft_xi_rich_fraction"] * a_disc * 2 == pytest.approx(
+        mesh.cell_areas[xi > 0.5].sum() * 2 / (1 + math.exp(20.0)), rel=1e-6)
+    none = observe(mesh, phi=phi, xi=xi, zeta=zeta)
+    assert math.isnan(none["xi_rich_domains"]) and none["xi_rich_area_fraction"] == obs["xi_rich_area_fraction"]
+    assert observe(mesh, phi=phi, adjacency=adjacency)["xi_rich_domains"] == 0
+
+
+def test_raft_durations_and_viscosities_at_activation():
+    """max φ above φ̄ = 1.1 on [100, 110] and [300, 400] (linear ramps between samples): durations
+    10 and 100 s, longest 100, total 110, count 2, first 100, last 400; the raft/matrix viscosities
+    read at the activation time t = 250 (linear between samples) and their ratio."""
+    t = np.array([0.0, 99.0, 100.0, 110.0, 111.0, 200.0, 250.0, 299.0, 300.0, 400.0, 401.0, 500.0])
+    phi_max = np.array([1.0, 1.0, 1.1, 1.1, 1.0, 1.0, 1.0, 1.0, 1.1, 1.1, 1.0, 1.0])
+    phi_max = np.where((t >= 100) & (t <= 110) | (t >= 300) & (t <= 400), 1.2, phi_max)
+    # crossings at the middle of the ramps 99-100, 110-111, 299-300, 400-401: durations 11 and 101
+    series = {"t": t, "phi_max": phi_max, "xi_mean": -(t - 250.0) ** 2, "xi_max": 0 * t,
+              "phi_Lo": np.where(phi_max > 1.1, 0.2, 0.0),
+              "raft_viscosity_ratio": 1 + t / 100, "matrix_viscosity_ratio": np.full(t.shape, 2.0),
+              "membrane_viscosity_ratio": 1 + t / 1000}
+    s = TimeSeriesSummary.from_series(series, raft_threshold=1.1)
+    assert s.raft_duration_count == 2
+    assert s.raft_duration_longest == pytest.approx(101.0, abs=1e-9)
+    assert s.raft_duration_total == pytest.approx(112.0, abs=1e-9)
+    assert (s.raft_first_time, s.raft_last_time) == pytest.approx((99.5, 400.5), abs=1e-9)
+    assert s.activation_time == pytest.approx(250.0, abs=1e-9)
+    assert s.raft_viscosity_ratio_at_activation == pytest.approx(3.5, abs=1e-12)
+    assert s.matrix_viscosity_ratio_at_activation == pytest.approx(2.0, abs=1e-12)
+    assert s.raft_matrix_viscosity_ratio_at_activation == pytest.approx(1.75, abs=1e-12)
+    # φ_Lo jumps 0 -> 0.2 over the same ramps: above 0.05 from a quarter into each ramp, 299.25-400.75
+    assert s.raft_lifespan_longest == pytest.approx(101.5, abs=1e-9)
+    assert s.raft_lifespan_end == pytest.approx(400.75, abs=1e-9)
+    assert s.membrane_viscosity_ratio_at_peak_phi_Lo == pytest.approx(1 + s.peak_phi_Lo_time / 1000)
+    # the resolved peak of the contrast η̄_raft/η̄_Ld: at the last raft sample, t = 400
+    assert s.raft_matrix_viscosity_ratio_resolved == pytest.approx(2.5)
+    assert s.raft_matrix_viscosity_ratio_resolved_time == 400.0
+    # no raft ever: count 0, longest 0, first/last NaN
+    flat = dict(series, phi_max=np.full(t.shape, 1.0))
+    s = TimeSeriesSummary.from_series(flat)
+    assert s.raft_duration_count == 0 and s.raft_duration_longest == 0.0 and math.isnan(s.raft_first_time)
+    assert s.max_phi_after_creep == 1.0
+    assert math.isnan(TimeSeriesSummary.from_series(dict(flat, phi_Lo=0 * t)).raft_lifespan_end)
