@@ -6,7 +6,7 @@ wall time (cluster start and stop included), the sum of the runs' own wall times
 and the speed-up from 1 to 2 workers (a ratio of mean wall times on one machine).
 
     OMP_NUM_THREADS=1 python runs/bench_sweep.py                        # tiny study, 2 repetitions
-    OMP_NUM_THREADS=1 python runs/bench_sweep.py runs/paper/B-activation-lifespan-vs-E.toml --repeat 1 \\
+    OMP_NUM_THREADS=1 python runs/bench_sweep.py runs/paper/fig3B-activation-vs-E.toml --repeat 1 \\
         --set time.end='300 s' --set mesh.cell_size='0.5 um'
 """
 import argparse

@@ -1,6 +1,6 @@
 """The paper studies (runs/paper/): every study file loads on the calibrated base, the calibration script
-reproduces its stored values, one study runs end to end at a tiny size and its figure and table come out
-with the right rows and columns, and the plotting of every study runs on sweep output."""
+reproduces its stored values, one study runs end to end at a tiny size, and the figure script turns sweep
+output into each figure and table with the numbers a hand computation gives."""
 import csv
 import importlib.util
 import json
@@ -17,9 +17,10 @@ from fipy_rafts.study import load_study
 from fipy_rafts.sweep import read_summary, run_study
 
 PAPER = Path(__file__).resolve().parents[1] / "runs" / "paper"
-STUDIES = sorted(p for p in PAPER.glob("*.toml") if p.name != "base.toml")
+STUDIES = sorted(p for p in PAPER.glob("fig*.toml"))
 TINY = ['mesh.cell_size="1 um"', 'time.end="2 s"', 'output.snapshot_times=["2 s"]', "output.figures=false",
         "output.vtu=false"]
+FIGURES = ("fig3A", "fig3B", "fig3CD", "fig5B", "fig6", "fig7")
 
 
 def _module(name):
@@ -42,38 +43,58 @@ def figures():
 
 # ------------------------------------------------------------------ study files
 def test_paper_study_files_exist():
-    names = {p.stem.split("-")[0] for p in STUDIES}
-    assert {"A", "B", "CD", "tau", "po", "phiLd"} <= names
+    assert {p.stem.split("-")[0] for p in STUDIES} == set(FIGURES)
+    reproduce = _module("reproduce")
+    assert set(reproduce.ORDER) == set(FIGURES)
+    assert all(reproduce.study_file(f).is_file() for f in reproduce.ORDER)
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
-def test_paper_study_loads_and_validates(path):
+def test_paper_study_loads_and_validates(path, figures):
     study = load_study(path)
     text = path.read_text()
-    assert text.startswith("# Stud")          # the header says what it reproduces
+    assert text.startswith("# Study of Fig")          # the header says what it reproduces
     header = text.split("[study]")[0]
-    for word in ("Base: base.toml", "mesh", "tolerance", "seeds", "Cost:", "Tiny size"):
+    for word in ("Paper:", "Base: base.toml", "mesh", "tolerance", "seeds", "Cost:", "Tiny size"):
         assert word in header, word
-    assert "@@" not in header
     assert Path(study.base.source).name == "base.toml"
     assert study.runs and study.keys
     assert all(r.scene.scene.model == "full" for r in study.runs)
+    assert all(r.scene.mesh.cell_size == 0.15 and r.scene.time.tolerance == 1e-2 for r in study.runs)
+    assert len({r.seed for r in study.runs}) >= (8 if study.name == "paper-fig3B" else 2)
     assert len({r.label for r in study.runs}) == len(study.runs)
-    assert study.name in _module("figures").STUDIES
-    # and at the tiny size
+    assert study.name in figures.STUDIES
     assert len(load_study(path, TINY).runs) == len(study.runs)
+
+
+def test_each_study_runs_the_law_its_figure_states():
+    laws = {p.stem.split("-")[0]: {r.scene.viscosity.law for r in load_study(p).runs} for p in STUDIES}
+    assert laws["fig3A"] == laws["fig3B"] == laws["fig3CD"] == {"newtonian"}
+    assert laws["fig5B"] == laws["fig6"] == laws["fig7"] == {"strain-sensitive"}
+    fig7 = load_study(PAPER / "fig7-ordered-fraction.toml")
+    assert {r.scene.parameters.outer_pressure for r in fig7.runs} == {0.8}        # the paper's value for Fig. 7
+    assert {r.scene.viscosity.tau for r in fig7.runs} == {17.35}
+    fig6 = load_study(PAPER / "fig6-outer-pressure.toml")
+    p_base = fr.load_scene(PAPER / "base.toml").parameters.outer_pressure
+    assert p_base in {r.scene.parameters.outer_pressure for r in fig6.runs}     # Fig. 5B's tau0 runs
 
 
 # ------------------------------------------------------------------ the calibration
 def test_base_is_the_reference_scene_with_the_calibrated_closures(calibrate):
-    stored = json.loads((PAPER / "calibration.json").read_text())["closures"]
+    record = json.loads((PAPER / "calibration.json").read_text())
     base = fr.load_scene(PAPER / "base.toml")
     ref = fr.load_scene(PAPER.parent / "reference.toml")
     a, b = ref.to_dict(units=False), base.to_dict(units=False)
     changed = {(s, k) for s in a for k in a[s] if a[s][k] != b[s][k]}
     assert changed <= {("scene", "name"), ("scene", "description"), ("parameters", "coupling_reference_modulus"),
-                       ("parameters", "density_ratio"), ("ligand", "amount_ratio"), ("ligand", "kernel_scale")}
-    assert calibrate.stored_closures() == calibrate.Closures(**stored)
+                       ("parameters", "outer_pressure"), ("parameters", "density_ratio"), ("ligand", "amount_ratio"),
+                       ("ligand", "kernel_scale"), ("viscosity", "law")}
+    assert base.viscosity.law == "newtonian" and base.viscosity.eta0 == pytest.approx(1e-4)
+    assert calibrate.stored_closures() == calibrate.Closures(**record["closures"])
+    # the stored spatial check ends inside every tolerance, at the closures base.toml holds
+    last = record["spatial_rounds"][-1]
+    assert calibrate.Closures(**last["closures"]) == calibrate.stored_closures()
+    assert calibrate.within_tolerance(last["residuals"])
 
 
 def test_vectorised_homogeneous_stretch_equals_the_package(calibrate):
@@ -89,99 +110,198 @@ def test_vectorised_homogeneous_stretch_equals_the_package(calibrate):
 
 
 def test_two_phase_model_gives_the_raft_cores_of_the_reference_scene(calibrate):
-    """The cheap model's core phi on the reference closures against the spatial runs (README): 1.123-1.142."""
-    ev = calibrate.evaluate(calibrate.reference_closures())
-    assert 1.10 < ev["per_E"][5.0]["core"]["phi_core"] < 1.16
-    assert ev["per_E"][5.0]["core"]["Kr_core"] == pytest.approx(0.61, abs=0.01)
+    """The cheap model's core phi on the reference scene against its spatial runs (README): 1.123-1.142."""
+    ref = fr.load_scene(PAPER.parent / "reference.toml")
+    kin = calibrate.kinetics(ref)
+    core = calibrate.raft_core(ref, kin["peak_xi"], kin["zeta_at_peak"])
+    assert 1.10 < core["phi_core"] < 1.16
+    assert core["Kr_core"] == pytest.approx(0.61, abs=0.01)
 
 
-def test_calibration_reproduces_its_stored_values_and_is_a_grid_optimum(calibrate):
+def test_calibration_stage_one_reproduces_its_stored_optimum(calibrate):
+    """The stored stage-1 optimum has the stored cheap values and no grid neighbour in (E_ref, p_o) is better."""
     record = json.loads((PAPER / "calibration.json").read_text())
-    best = calibrate.stored_closures()
-    ev = calibrate.evaluate(best)
-    got = calibrate.achieved(ev)
-    for key, value in record["achieved"].items():
+    start = calibrate.Closures(**record["stage1"])
+    final = calibrate.stored_closures()
+    got = calibrate.achieved(calibrate.evaluate(final))
+    for key, value in record["cheap"].items():
         if isinstance(value, bool):
             assert got[key] is value, key
-        elif value is None or math.isnan(value):
-            assert math.isnan(got[key]), key
         else:
             assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
-    assert calibrate.residuals(ev) == pytest.approx(record["residuals"], rel=1e-9, abs=1e-12)
-    # no neighbour on the (E_ref, r) grid does better at the same ligand
-    kin = calibrate.kinetics(calibrate.scene_with(best))
-    c0 = calibrate.cost(ev)
-    grid_e, grid_r = calibrate.GRID_EREF, calibrate.GRID_R
-    i, j = grid_e.index(best.E_ref), grid_r.index(best.r)
+    c0 = calibrate.cost(calibrate.evaluate(start))
+    i, j = calibrate.GRID_EREF.index(start.E_ref), calibrate.GRID_PO.index(start.p_o)
     for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-        if 0 <= i + di < len(grid_e) and 0 <= j + dj < len(grid_r):
-            c = calibrate.Closures(grid_e[i + di], grid_r[j + dj], best.Q, best.theta)
-            assert calibrate.cost(calibrate.evaluate(c, kin=kin)) >= c0
-    # the fitted targets are met within their ranges, as stored
-    assert abs(got["activation_time"] - 430) < 5
-    assert 1.25 <= got["core_phi_E5"] <= 1.5 and 4 <= got["raft_viscosity_E5"] <= 10
+        if 0 <= i + di < len(calibrate.GRID_EREF) and 0 <= j + dj < len(calibrate.GRID_PO):
+            c = calibrate.Closures(calibrate.GRID_EREF[i + di], calibrate.GRID_PO[j + dj], start.Q, start.theta)
+            assert calibrate.cost(calibrate.evaluate(c)) >= c0
+    assert got["rest_stable"] and got["rafts_form"]
 
 
-# ------------------------------------------------------------------ a study end to end, and the plotting
+def test_space_mapping_step_moves_towards_the_targets(calibrate):
+    """A spatial max phi 0.05 too thick on the soft membrane moves p_o up (p_o thins the soft membrane most)
+    and leaves the ligand alone; an activation 20 s late moves the ligand and not the mechanics."""
+    c = calibrate.stored_closures()
+    thick = calibrate.space_mapping_step(c, {"thickening_E2": 0.05, "thickening_E13": 0.0, "activation_E2": 0.0,
+                                             "gone_E2": 0.0})
+    assert thick.p_o > c.p_o and (thick.Q, thick.theta) == (c.Q, c.theta)
+    late = calibrate.space_mapping_step(c, {"thickening_E2": 0.0, "thickening_E13": 0.0, "activation_E2": 20.0,
+                                            "gone_E2": 0.0})
+    assert (late.E_ref, late.p_o) == (c.E_ref, c.p_o) and (late.Q, late.theta) != (c.Q, c.theta)
+    ev = calibrate.evaluate(late)
+    assert ev["activation_time"] < calibrate.evaluate(c)["activation_time"]
+
+
+# ------------------------------------------------------------------ a study end to end
 @pytest.fixture(scope="module")
-def tiny_tau(tmp_path_factory):
-    """runs/paper/tau-raft-viscosity.toml at the tiny size, in this process (9 runs of 2 s simulated)."""
-    study = load_study(PAPER / "tau-raft-viscosity.toml", TINY)
-    out = tmp_path_factory.mktemp("tau") / "sweep"
+def tiny_cd(tmp_path_factory):
+    """runs/paper/fig3CD-weak-vs-tough.toml at the tiny size, in this process (6 runs of 2 s simulated)."""
+    study = load_study(PAPER / "fig3CD-weak-vs-tough.toml", TINY)
+    out = tmp_path_factory.mktemp("cd") / "sweep"
     return study, out, run_study(study, out, workers=0, figure=False)
 
 
 def _table_rows(md: str):
-    lines = [l for l in md.splitlines() if l.startswith("|")]
+    lines = []
+    for line in md.splitlines():
+        if line.startswith("|"):
+            lines.append(line)
+        elif lines:
+            break                                      # the first table only
     header = [c.strip() for c in lines[0].strip("|").split("|")]
     return header, [[c.strip() for c in l.strip("|").split("|")] for l in lines[2:]]
 
 
-def test_tiny_tau_study_makes_its_figure_and_table(tiny_tau, figures, tmp_path):
-    study, out, result = tiny_tau
-    assert result.count("completed") == 9
+def test_tiny_study_makes_its_figure_and_table(tiny_cd, figures, tmp_path):
+    study, out, result = tiny_cd
+    assert result.count("completed") == 6
     png, md, text = figures.make(out, tmp_path)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     header, rows = _table_rows(md.read_text())
-    assert header[:2] == ["τ", "seeds"] and len(header) == 6
-    assert [float(r[0]) for r in rows] == [8.675, 17.35, 34.7]
+    assert header[:2] == ["case", "seeds"] and header[-1] == figures.CONTRAST_HEADER
+    assert [r[0] for r in rows] == ["η = 1e+07 Pa·s", "η = 1e+09 Pa·s"]
     assert all(r[1] == "3" for r in rows)
-    assert "4–10× at peak activity" in text and "grows with τ" in text
+    assert "the same GPCR kinetics" in text
 
 
-def _fake_sweep(study, tiny_out, folder: Path):
-    """A sweep folder for ``study`` whose rows reuse the tiny runs' folders and vary their observables."""
-    donors = read_summary(tiny_out / "summary.csv")
+# ------------------------------------------------------------------ every figure on synthetic sweeps
+def _synthetic_sweep(study, donor: Path, folder: Path, values):
+    """A sweep folder for ``study`` whose rows reuse one tiny run's folder and carry the observables
+    ``values(run) -> dict`` (the hand-set numbers the figure must reproduce)."""
+    donor_row = read_summary(donor / "summary.csv")[0]
     folder.mkdir(parents=True)
     (folder / "study.toml").write_text(study.path.read_text())
-    shutil.copytree(tiny_out / "runs", folder / "runs")
-    cols = list(donors[0])
-    rng = np.random.default_rng(0)
+    for run in study.runs:                     # the donor's series and snapshots, the run's own scene
+        shutil.copytree(donor / donor_row["folder"], folder / "runs" / run.label)
+        (folder / "runs" / run.label / "scene.toml").write_text(run.scene.to_toml())
+    keys = list(study.keys) + (["case"] if study.has_cases else [])
+    obs = sorted({k for run in study.runs for k in values(run)})
+    header = ["run"] + keys + ["seed", "status"] + obs + ["folder"]
     with open(folder / "summary.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        keys = list(study.keys) + (["case"] if study.has_cases else [])
-        header = ["run"] + keys + [c for c in cols if c not in ("run", "case") and c not in study.keys]
         w.writerow(header)
-        for k, run in enumerate(study.runs):
-            d = dict(donors[k % len(donors)])
-            for obs in ("max_phi", "max_thickening", "peak_phi_Lo", "raft_viscosity_ratio_resolved",
-                        "activation_time", "raft_lifespan"):
-                d[obs] = float(rng.uniform(0.1, 1.0))
-            d.update(run.values, run=run.label, case=run.case, seed=run.seed, status="completed")
+        for run in study.runs:
+            d = {**run.values, **values(run), "run": run.label, "case": run.case, "seed": run.seed,
+                 "status": "completed", "folder": f"runs/{run.label}"}
             w.writerow(["" if d.get(c) is None else d.get(c) for c in header])
     return folder
 
 
-@pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
-def test_every_study_plots_and_tabulates(path, tiny_tau, figures, tmp_path):
-    _, tiny_out, _ = tiny_tau
-    study = load_study(path, TINY)
-    folder = _fake_sweep(study, tiny_out, tmp_path / "sweep")
-    png, md, text = figures.make(folder, tmp_path / "fig")
-    assert png.stat().st_size > 1000
+def _value(run, key):
+    return run.values.get(key)
+
+
+def _synthetic(run):
+    """Hand-set observables: every number a known function of the run's study values and seed."""
+    E = _value(run, "parameters.young_modulus") or 5.0
+    eta = _value(run, "viscosity.eta0") or 1e-4
+    tau = _value(run, "viscosity.tau") or 17.35
+    p = _value_or(run, "parameters.outer_pressure", 0.45)
+    s = float(run.seed)
+    return {"activation_time": 400.0 + 2 * E + s, "raft_duration_longest": 10.0 * E + s, "raft_duration_total": 20.0 * E,
+            "raft_first_time": 180.0, "raft_lifespan_end": 700.0 + E, "max_phi_after_creep": 1.2 + 0.02 * E + 0.001 * s,
+            "max_phi_after_creep_time": 600.0 + math.log10(eta), "max_thickening": 0.5,
+            "raft_matrix_viscosity_ratio_at_activation": 2.0 + 0.1 * s, "raft_viscosity_ratio_at_activation":
+            1.0 + 0.2 * tau - p + 0.01 * s, "raft_viscosity_ratio_resolved": 1.5 * tau / 17.35,
+            "raft_viscosity_ratio_resolved_time": 650.0, "peak_phi_Lo": 0.4 - 0.2 * p + 0.05 * (
+                _value(run, "ligand.amount_ratio") or 0) + 0.001 * s, "peak_phi_Lo_time": 2.0,
+            "membrane_viscosity_ratio_at_peak_phi_Lo": 3.0 + _value_or(run, "ligand.amount_ratio", 0.0),
+            "raft_matrix_viscosity_ratio_resolved": 2.5, "t_end": 3600.0}
+
+
+def _value_or(run, key, default):
+    v = run.values.get(key)
+    return default if v is None else v
+
+
+@pytest.fixture(scope="module")
+def synthetic(tiny_cd, tmp_path_factory):
+    _, donor, _ = tiny_cd
+    root = tmp_path_factory.mktemp("synthetic")
+    return {p.stem.split("-")[0]: _synthetic_sweep(load_study(p), donor, root / p.stem, _synthetic) for p in STUDIES}
+
+
+def _make(figures, synthetic, name, tmp_path, *extra):
+    others = {figures.Sweep(synthetic[n]).name: figures.Sweep(synthetic[n]) for n in (name, *extra)}
+    return figures.make(synthetic[name], tmp_path, others=others)
+
+
+def test_fig3B_table_by_hand(figures, synthetic, tmp_path):
+    png, md, text = _make(figures, synthetic, "fig3B", tmp_path)
     header, rows = _table_rows(md.read_text())
-    groups = {tuple(v for k, v in r.values.items()) for r in study.runs}
-    expected = len(study.runs) if study.name == "paper-phiLd" else len(groups)
-    assert len(rows) == expected
-    assert all(len(r) == len(header) for r in rows)
-    assert text.count("\n- ") >= 2            # a verdict per claim
+    assert [r[0] for r in rows] == ["2", "5", "8", "13"] and all(r[1] == "8" for r in rows)
+    # activation 400 + 2E + seed over seeds 1-8: mean 404 + 4.5 at E = 2
+    assert rows[0][2].startswith("408 ±")
+    assert "stiffer → later activation — 408, 414, 420, 430" in text
+
+
+def test_fig3A_combines_the_fig3B_bars(figures, synthetic, tmp_path):
+    png, md, text = _make(figures, synthetic, "fig3A", tmp_path, "fig3B")
+    header, rows = _table_rows(md.read_text())
+    assert len(rows) == 3 * 4                                  # 1e-3 and 1e5 Pa s here, 100 Pa s from Fig. 3B
+    assert {r[0] for r in rows} == {"η = 0.001 Pa·s", "η = 100 Pa·s", "η = 100000 Pa·s"}
+    by = {(r[0], r[1]): r for r in rows}
+    # max phi - 1 = 0.2 + 0.02 E + 0.001 seed: at E = 13 over seeds 1-3 (0.002), and 1-8 for the 100 Pa s bars
+    assert by[("η = 0.001 Pa·s", "13")][3].startswith("0.462 ±")
+    assert float(by[("η = 100 Pa·s", "13")][3].split(" ±")[0]) == pytest.approx(0.4645, abs=6e-4)
+    assert by[("η = 100 Pa·s", "13")][2] == "8"
+
+
+def test_fig5B_line_through_the_activation_ratios(figures, synthetic, tmp_path):
+    png, md, text = _make(figures, synthetic, "fig5B", tmp_path, "fig6")
+    # η̄/η0 at activation = 1 + 0.2 τ − p_o + 0.01 seed: slope 0.2, intercept 1 − 0.45 + 0.02 (seeds 1-3)
+    assert "= 0.570 + 0.2000 τ" in text
+    header, rows = _table_rows(md.read_text())
+    taus = {r.scene.viscosity.tau for r in load_study(PAPER / "fig5B-raft-viscosity.toml").runs}
+    assert len(rows) == len(taus | {17.35})                      # the tau0 runs come from Fig. 6
+    assert [r[1] for r in rows] == ["3"] * len(rows)
+
+
+def test_fig6_falls_with_p_o(figures, synthetic, tmp_path):
+    png, md, text = _make(figures, synthetic, "fig6", tmp_path)
+    header, rows = _table_rows(md.read_text())
+    assert [float(r[0]) for r in rows] == [0.0, 0.2, 0.45, 0.8, 1.2]
+    assert rows[0][2].startswith(f"{1 + 0.2 * 17.35 + 0.02:.2f}")
+    assert "η̄_raft/η0 at activation falls as p_o grows" in text and "**yes**: peak φ_Lo falls" in text
+
+
+def test_fig7_ratio_against_the_disordered_state(figures, synthetic, tmp_path):
+    """⟨η⟩/η_Ld = (3 + Q)/η_rest with η_rest/η0 = 1 + τ0 (2 J0 + J0⁻² − 3) of the rest state at 0.8 MPa."""
+    png, md, text = _make(figures, synthetic, "fig7", tmp_path)
+    base = fr.load_scene(PAPER / "base.toml")
+    J0 = fr.homogeneous_J0(base.parameters.shear_modulus, 0.8)
+    rest = 1 + 17.35 * (2 * J0 + J0 ** -2 - 3)
+    header, rows = _table_rows(md.read_text())
+    assert len(rows) == 18
+    row = next(r for r in rows if r[1] == "0.5")
+    assert float(row[4]) == pytest.approx(3.5 / rest, abs=0.006)
+
+
+def test_model_figures(figures, tmp_path):
+    png1, text1 = figures.fig1(tmp_path)
+    png5, text5 = figures.fig5A(tmp_path)
+    assert png1.stat().st_size > 1000 and png5.stat().st_size > 1000
+    assert "**yes**: thickening (φ > 1) makes the active state the lower minimum" in text1
+    # 4x at tau0 needs 1 + 17.35 (2 J0 + 1/J0^2 - 3) = 4, i.e. 2 J0 + 1/J0^2 = 3.1729: J0 = 0.795
+    # (2 (0.795) + 1/0.632 = 3.172)
+    assert "| 17.35 | 4 | 0.795 |" in text5

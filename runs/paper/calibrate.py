@@ -1,46 +1,60 @@
-"""One joint calibration of the open closures (issue 12, item 4), with cheap models only.
+"""Joint calibration of the closures the paper leaves open for its Figs 3-5 (issue 18, item 2).
 
-    OMP_NUM_THREADS=1 python runs/paper/calibrate.py            # search, table, write runs/paper/base.toml
-    OMP_NUM_THREADS=1 python runs/paper/calibrate.py --check    # recompute the stored values, write nothing
+    OMP_NUM_THREADS=1 python runs/paper/calibrate.py            # both stages; writes base.toml, calibration.json
+    OMP_NUM_THREADS=1 python runs/paper/calibrate.py --check    # the same, writes nothing; exit 1 if base.toml differs
+    OMP_NUM_THREADS=1 python runs/paper/calibrate.py --cheap    # stage 1 only (about 2 min, no spatial run)
 
-Cost: about 2.5 min on one core (some 150 evaluations of the cheap models below, no spatial run).
+Cost: stage 1 about 2 min on one core; stage 2 six coarse spatial runs per round (about 4 min wall on
+2 workers; the runs go to results/paper-calibration/ and a rerun skips those already completed).
 
-The closures the paper leaves open (model guide §4), and only these, are fitted:
+What the paper states for Figs 3-4 and what it leaves open (runs/paper/README.md, per figure): it states
+the Newtonian law (eta = 100 Pa s for Fig. 3B and Fig. 4), E in 2-13 MPa with w_i proportional to E, and
+the table values. It leaves open, and this script fits jointly:
 
-    E_ref     parameters.coupling_reference_modulus (w_i = w_i^table E / E_ref)
-    r         parameters.density_ratio (rho_P/rho_L of the K_r mixture rule)
-    Q         ligand.amount_ratio (Q_L/Q)
-    theta     ligand.kernel_scale (Gamma kernel, shape k = 2 kept)
+    E_ref     parameters.coupling_reference_modulus   w_i = w_i^table E / E_ref
+    p_o       parameters.outer_pressure               the outer pressure of Figs 3-5 (Fig. 7 states 0.8 MPa)
+    Q         ligand.amount_ratio                     Q_L/Q, the amount of ligand
+    theta     ligand.kernel_scale                     scale of the Gamma kernel (shape k = 2 kept)
 
-The spot pattern (count, radius) is not fitted: the well-mixed and two-phase models below do not see it
-(CH diffusion evens xi out before the burst); the phi_Ld study varies it.
+Kept, not fitted: the K_r density ratio r = 1 (K_r = 1: the remodelling term off; the previous joint
+calibration chose r = 1 over 1.15-1.5 because K_r < 1 lowers the raft viscosity by K_r and thins the
+cores through p_o/K_r), the spot pattern (6 spots of 0.8 um, background 0.2: the cheap models do not see
+it), the mobilities (table value 7e-17 m^2/(Pa s)).
 
-Cheap models (fipy_rafts.wellmixed, fipy_rafts.stability):
+Targets, each read with its figure's closures (Newtonian eta = 100 Pa s):
 
-1. Kinetics: the well-mixed ODEs give mean xi(t), zeta(t); the GPCR activation time is the peak of mean xi.
-   The kinetics do not depend on E_ref or r (reactions see no mechanics), so Q and theta set it alone.
-2. Raft cores: the phases that coexist at the mean composition. Each phase carries the homogeneous membrane
-   balance G (J0 - J0^-2) + W/J0 = p_o/K_r (model guide §9) at its own composition, and
-   g(xi, zeta) = f(xi) + f(zeta) + min_J0 [G/2 (tr C - 3) - W (phi - 1) - (p_o/K_r) ln J0] is the bulk free
-   energy whose gradient is the model's mu_i = f'(n_i) - w_i (phi - 1). Its lower convex hull (the common
-   tangent plane) gives the coexisting phases and, by the lever rule, their area fractions. The richest phase
-   is the raft core: its phi, J0, tr C, K_r, eta/eta0 = K_r (1 + tau (tr C - 3)) (the raft viscosity of the
-   time series, at the core) and the area-stiffness margin G (1 + 2/J0^3) - W/J0^2 (snap-through at 0).
-   The phase fractions times the raft selector (1 + tanh(chi (phi - phi_bar)))/2 give the proxy of phi_Lo(t).
-   The phases are free (incoherent) and K_r enters only through p_o/K_r (the stationary state has K_r mu
-   uniform, not mu); against spatial runs the core phi agrees to 2-5 % (README, "Reproducing the paper").
-3. Linear stability (fipy_rafts.stability.fastest_mode): the rest state must be stable and the state at
-   the peak of mean xi unstable (rafts form) at every E of the studies.
+    Fig. 3A   max phi - 1 = 0.20 at E = 2 MPa and 0.50 at E = 13 MPa   (phi - 1 of 20-50 %, growing with E)
+    Fig. 3B   GPCR activation (peak of mean xi) at 430 s on the soft membrane (E = 2 MPa)
+    Fig. 4    the soft membrane's ordered domains nearly gone by 800 s: phi_Lo below the lifespan
+              threshold (0.05) from 800 s on, at E = 2 MPa
 
-Objective: the squared scaled misfits of TARGETS (paper, model guide §8; zero inside a range), plus penalties
-for the constraints. Search: a grid over (E_ref, r) at the reference ligand, a least-squares fit of (Q, theta)
-(activation time and peak phi_Lo), then the grid again at the fitted ligand. `--check` repeats the search and
-exits 1 if the result differs from base.toml.
+Stage 1 (cheap models, fipy_rafts.wellmixed and fipy_rafts.stability):
+  - the raft core at E = 2 and 13 MPa: the richest of the phases that coexist at the composition of the
+    peak of the well-mixed mean xi, from the lower convex hull of the bulk free energy
+    g(xi, zeta) = f(xi) + f(zeta) + min over J0 of [G/2 (tr C - 3) - W (phi - 1) - (p_o/K_r) ln J0]
+    (its gradient is the model's mu_i = f'(n_i) - w_i (phi - 1); each phase carries the homogeneous
+    membrane balance of the model guide §9); its phi stands for max phi;
+  - linear stability: the rest state stable and the state at the peak unstable (rafts form) at every E
+    of the studies; no snap-through of the cores; the core phi grows with E;
+  - a grid over (E_ref, p_o) minimises the squared misfits of the Fig. 3A targets (scale 0.02) plus
+    penalties for the constraints. (Q, theta) start from their earlier fit (activation 430 s in the
+    well-mixed model).
+Stage 2 (coarse spatial runs in the loop): the scene at the current closures on 0.6 um (533 cells), seeds
+1-3, E = 2 and 13 MPa, Newtonian 100 Pa s, 0-1200 s, run with fipy_rafts.sweep on dask. Residuals: the
+Fig. 3A misfits of max phi (after the initial creep), the activation time at E = 2 MPa, and how far after
+800 s phi_Lo last exceeds 0.05 at E = 2 MPa. If one is outside its tolerance (TOLERANCES), the closures move
+by one space-mapping step x <- x - J^+ r, with J the Jacobian of the cheap models (the core phi for E_ref
+and p_o; the well-mixed activation time and the time the well-mixed xi returns to xi0 for Q and theta),
+at most three rounds. The cheap models are biased (the well-mixed kinetics have no <xi zeta> term and no
+spot correlation; the lever rule knows no coarsening), which is why the spatial runs decide.
+The coarse mesh is enough for these observables: the convergence study found max phi and the activation
+time within 1-2 % between 0.6 um and the converged 0.15 um (README).
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import sys
 import time
@@ -48,7 +62,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import brentq, least_squares
+from scipy.optimize import brentq
 
 import fipy_rafts as fr
 from fipy_rafts.stability import fastest_mode
@@ -56,19 +70,24 @@ from fipy_rafts.stability import fastest_mode
 HERE = Path(__file__).resolve().parent
 REFERENCE = HERE.parent / "reference.toml"
 BASE = HERE / "base.toml"
-STUDY_MODULI = (2.0, 5.0, 8.0, 13.0)      # MPa, the E of studies A and B
+CALIBRATION = HERE / "calibration.json"
+STUDY_MODULI = (2.0, 5.0, 8.0, 13.0)      # MPa, the E of Figs 3A and 3B
+CORE_MODULI = (2.0, 13.0)                 # E of the Fig. 3A targets
 
-#: the paper's numbers (model guide §8) that the closures are fitted to
+#: the paper's numbers (model guide §8) the closures are fitted to
 TARGETS = {
-    "activation_time": 430.0,          # s, peak of mean xi, eta = 100 Pa s (§8.2)
-    "core_phi": (1.25, 1.5),           # raft-core phi at E = 5 MPa: the phi at which the law gives 4-10x (§8.1, §8.4)
-    "raft_viscosity": (4.0, 10.0),     # eta_raft/eta0 at peak activity, tau0, E = 5 MPa (§8.4)
-    "thickening": (0.2, 0.5),          # phi_core/phi_rest - 1 at E = 2 and 13 MPa, growing with E (§8.1)
-    "peak_phi_Lo": 0.25,               # E = 5 MPa: phi_Ld = 0.75, the middle of the phi_Ld figure's span 0.5-1 (§8.6)
+    "thickening_E2": 0.20,      # max phi - 1 at E = 2 MPa (Fig. 3A: 20-50 %, growing with E)
+    "thickening_E13": 0.50,     # max phi - 1 at E = 13 MPa
+    "activation_E2": 430.0,     # s, peak of mean xi on the soft membrane (Fig. 3B)
+    "gone_E2": 800.0,           # s, soft ordered domains nearly gone by then (Fig. 4, text)
 }
-GRID_EREF = tuple(float(e) for e in range(10, 23))
-GRID_R = (1.0, 1.15, 1.35, 1.5)
-CORE_MODULI = (2.0, 5.0, 13.0)         # E at which the cores are constructed (the ends and the reference)
+#: a spatial residual inside its tolerance ends stage 2 (gone: only later than 800 s counts)
+TOLERANCES = {"thickening_E2": 0.03, "thickening_E13": 0.03, "activation_E2": 15.0, "gone_E2": 30.0}
+GRID_EREF = tuple(float(e) for e in range(14, 27))
+GRID_PO = tuple(round(0.05 * k, 2) for k in range(0, 17))
+DENSITY_RATIO = 1.0
+LAW = {"law": "newtonian", "eta0": 1e-4}          # 100 Pa s, in MPa s
+SPATIAL = {"cell_size": 0.6, "seeds": (1, 2, 3), "end": 1200.0, "moduli": (2.0, 13.0)}
 
 
 #: the package's homogeneous elastic state J0(G, p_o, W, K_r) (model guide §9): fipy_rafts.homogeneous_J0, named
@@ -80,13 +99,15 @@ homogeneous_J0 = getattr(fr, "homogeneous_J0", None) or fr.homogeneous_stretch
 @dataclasses.dataclass(frozen=True)
 class Closures:
     E_ref: float        # MPa
-    r: float            # rho_P / rho_L
+    p_o: float          # MPa
     Q: float            # Q_L / Q
     theta: float        # s
 
     def overrides(self) -> dict:
-        return {"parameters": {"coupling_reference_modulus": self.E_ref, "density_ratio": self.r},
-                "ligand": {"amount_ratio": self.Q, "kernel_scale": self.theta}}
+        return {"parameters": {"coupling_reference_modulus": self.E_ref, "outer_pressure": self.p_o,
+                               "density_ratio": DENSITY_RATIO},
+                "ligand": {"amount_ratio": self.Q, "kernel_scale": self.theta},
+                "viscosity": dict(LAW)}
 
 
 def scene_with(closures: Closures, young_modulus: float | None = None, base=None):
@@ -120,6 +141,7 @@ def kinetics(scene, end=1800.0):
 
 
 # ------------------------------------------------------------------ 2. raft cores
+
 #: composition grid of the two-phase construction (xi and zeta)
 _GRID = np.round(np.arange(-0.2, 1.6001, 0.02), 6)
 
@@ -269,8 +291,9 @@ def law_needs(tau, ratio, Kr=1.0):
     return {"ratio": ratio, "Kr": Kr, "trC": trC, "J0": J, "phi": 1 / J}
 
 
-# ------------------------------------------------------------------ the joint evaluation
+# ------------------------------------------------------------------ stage 1: cheap models
 _HULLS: dict = {}
+_KINETICS: dict = {}
 
 
 def coexistence_of(scene) -> "Coexistence":
@@ -282,124 +305,196 @@ def coexistence_of(scene) -> "Coexistence":
     return _HULLS[key]
 
 
-def evaluate(closures: Closures, base=None, kin=None) -> dict:
-    """Every calibration observable of one closure set.
+def kinetics_of(closures: Closures, base=None) -> dict:
+    """:func:`kinetics` cached by (Q, theta), the only closures it depends on; with the time at which the
+    well-mixed xi falls back below xi0 after its peak (``return_time``, NaN if it does not by 1800 s)."""
+    key = (closures.Q, closures.theta)
+    if key not in _KINETICS:
+        scene = scene_with(closures, base=base)
+        kin = kinetics(scene)
+        t, xi = kin["t"], kin["xi"]
+        i = int(np.argmax(xi))
+        below = np.flatnonzero(xi[i:] < scene.initial.xi)
+        kin["return_time"] = float(t[i + below[0]]) if below.size else math.nan
+        _KINETICS[key] = kin
+    return _KINETICS[key]
 
-    Per E of CORE_MODULI: the raft core (the richest phase at the peak of the well-mixed mean xi), its
-    thickening over the rest state, the lever-rule phi_Lo(t) every 10 s (peak, time above the lifespan
-    threshold, last time above it). Per E of STUDY_MODULI: the rest-state and peak-state growth rates.
-    """
-    scene5 = scene_with(closures, base=base)
-    kin = kin or kinetics(scene5)
-    out = {"closures": closures, "activation_time": kin["activation_time"], "peak_xi": kin["peak_xi"]}
-    t, xi, zeta = kin["t"], kin["xi"], kin["zeta"]
-    every = slice(0, None, 10)
+
+def evaluate(closures: Closures, base=None) -> dict:
+    """The cheap-model observables of one closure set: per E of CORE_MODULI the raft core (phi, its
+    thickening phi - 1, snap-through margin), per E of STUDY_MODULI the growth rates of the rest state and
+    of the peak state, and the well-mixed activation and return times."""
+    kin = kinetics_of(closures, base)
+    out = {"closures": closures, "activation_time": kin["activation_time"], "peak_xi": kin["peak_xi"],
+           "return_time": kin["return_time"]}
     per_E = {}
     for E in STUDY_MODULI:
         s = scene_with(closures, E, base=base)
-        d = {"rest_growth": rest_growth(s, s.initial.xi), "peak_growth": rest_growth(s, kin["peak_xi"])}
+        d = {"rest_growth": rest_growth(s, s.initial.xi), "peak_growth": rest_growth(s, kin["peak_xi"]),
+             "phi_rest": 1.0 / homogeneous_J0(s.parameters.shear_modulus, s.parameters.outer_pressure)}
         if E in CORE_MODULI:
-            co = coexistence_of(s)
-            core = raft_core(s, kin["peak_xi"], kin["zeta_at_peak"], co)
-            tt = t[every]
-            lo = np.array([_phi_lo(s, co, x, z) for x, z in zip(xi[every], zeta[every])])
-            above = lo > s.observables.lifespan_threshold
-            phi_rest = 1.0 / homogeneous_J0(s.parameters.shear_modulus, s.parameters.outer_pressure)
-            d.update(core=core, phi_rest=phi_rest,
-                     thickening=(core["phi_core"] / phi_rest - 1) if core else 0.0,
-                     peak_phi_Lo=float(lo.max()), lifespan=float(above.sum() * (tt[1] - tt[0])),
-                     gone=float(tt[above][-1]) if above.any() else math.nan)
+            core = raft_core(s, kin["peak_xi"], kin["zeta_at_peak"], coexistence_of(s))
+            d.update(core=core, thickening=(core["phi_core"] - 1.0) if core else math.nan)
         per_E[E] = d
     out["per_E"] = per_E
     return out
 
 
-def _phi_lo(scene, co, xi_mean, zeta_mean):
-    """Lever-rule phi_Lo: the phases' area fractions times the raft selector at their phi."""
-    obs = scene.observables
-    total = 0.0
-    for x, z, frac in co.phases(xi_mean, zeta_mean):
-        phi = float(bulk_phase(scene, x, z)["phi"])
-        total += frac * 0.5 * (1 + math.tanh(obs.raft_sharpness * (phi - obs.raft_threshold)))
-    return total
+def cheap_residuals(ev) -> dict:
+    """Scaled misfits of the Fig. 3A targets in the cheap model, and the constraint penalty."""
+    e2, e13 = (ev["per_E"][E] for E in CORE_MODULI)
 
+    def misfit(x, target):
+        return (x - target) / 0.02 if math.isfinite(x) else 10.0
 
-def residuals(ev) -> dict:
-    """Scaled misfits of TARGETS (0 inside a target range) and the constraint penalty."""
-    def band(x, lo, hi, scale):
-        if x is None or not math.isfinite(x):
-            return 10.0
-        return (lo - x) / scale if x < lo else (x - hi) / scale if x > hi else 0.0
-
-    e2, e5, e13 = (ev["per_E"][E] for E in CORE_MODULI)
-    c5 = e5["core"]
-    r = {"activation_time": (ev["activation_time"] - TARGETS["activation_time"]) / 20.0,
-         "core_phi": band(c5["phi_core"] if c5 else None, *TARGETS["core_phi"], 0.05),
-         "raft_viscosity": band(math.log(c5["eta_core"]) if c5 and c5["eta_core"] > 0 else None,
-                                *map(math.log, TARGETS["raft_viscosity"]), 0.2),
-         "thickening_E2": band(e2["thickening"], *TARGETS["thickening"], 0.05),
-         "thickening_E13": band(e13["thickening"], *TARGETS["thickening"], 0.05),
-         "peak_phi_Lo": (e5["peak_phi_Lo"] - TARGETS["peak_phi_Lo"]) / 0.05}
+    r = {"thickening_E2": misfit(e2["thickening"], TARGETS["thickening_E2"]),
+         "thickening_E13": misfit(e13["thickening"], TARGETS["thickening_E13"])}
     pen = 0.0
-    for E, d in ev["per_E"].items():
+    for d in ev["per_E"].values():
         pen += 10.0 * (d["rest_growth"] > 0)           # the rest state must be stable
         pen += 10.0 * (d["peak_growth"] <= 0)          # rafts must form at the peak
-    for d in (e2, e5, e13):
-        pen += 10.0 * bool(d["core"] and (d["core"]["snap"] or d["core"]["at_edge"]))  # no snap-through
-    pen += 10.0 * (e13["thickening"] <= e2["thickening"])   # thickening grows with E
+    for d in (e2, e13):
+        pen += 10.0 * bool(d["core"] is None or d["core"]["snap"] or d["core"]["at_edge"])
+    pen += 10.0 * (not e13["thickening"] > e2["thickening"])     # thickening grows with E
     r["constraints"] = pen
     return r
 
 
 def cost(ev) -> float:
-    return float(sum(v * v for v in residuals(ev).values()))
-
-
-# ------------------------------------------------------------------ the search
-def fit_ligand(base, closures: Closures) -> Closures:
-    """Q and theta: least squares on the activation time and the peak phi_Lo at E = 5 MPa."""
-    def fun(x):
-        c = dataclasses.replace(closures, Q=float(x[0]), theta=float(x[1]))
-        r = residuals(evaluate(c, base=base))
-        return [r["activation_time"], r["peak_phi_Lo"]]
-    sol = least_squares(fun, [closures.Q, closures.theta], bounds=([0.2, 60.0], [1.0, 400.0]),
-                        x_scale=[0.05, 10.0], diff_step=[1e-2, 1e-2], xtol=1e-4, ftol=1e-4, max_nfev=30)
-    return dataclasses.replace(closures, Q=round(float(sol.x[0]), 3), theta=round(float(sol.x[1]), 1))
+    return float(sum(v * v for v in cheap_residuals(ev).values()))
 
 
 def grid_search(base, closures: Closures):
-    """Every (E_ref, r) of the grid at the ligand of ``closures``: [(cost, closures, evaluation)], best first."""
-    kin = kinetics(scene_with(closures, base=base))
+    """Every (E_ref, p_o) of the grid at the ligand of ``closures``: [(cost, closures, evaluation)], best first."""
     rows = []
     for E_ref in GRID_EREF:
-        for r in GRID_R:
-            c = dataclasses.replace(closures, E_ref=E_ref, r=r)
-            ev = evaluate(c, base=base, kin=kin)
+        for p_o in GRID_PO:
+            c = dataclasses.replace(closures, E_ref=E_ref, p_o=p_o)
+            ev = evaluate(c, base=base)
             rows.append((cost(ev), c, ev))
     rows.sort(key=lambda x: x[0])
     return rows
 
 
-def search(log=print):
-    """Grid over (E_ref, r) at the reference ligand, fit (Q, theta), grid again: the calibrated closures."""
+def earlier_closures() -> Closures:
+    """The starting point: the previous calibration's E_ref and ligand (calibration.json's ``start``), p_o of
+    the reference scene."""
+    ref = fr.load_scene(REFERENCE)
+    start = {"E_ref": 20.0, "Q": 0.401, "theta": 113.3}
+    return Closures(E_ref=start["E_ref"], p_o=ref.parameters.outer_pressure, Q=start["Q"], theta=start["theta"])
+
+
+def cheap_stage(log=print):
     base = fr.load_scene(REFERENCE)
-    P, lig = base.parameters, base.ligand
-    start = Closures(E_ref=P.coupling_reference_modulus, r=P.density_ratio, Q=lig.amount_ratio,
-                     theta=lig.kernel_scale)
-    rows = grid_search(base, start)
-    log(f"grid at the reference ligand: best E_ref = {rows[0][1].E_ref:g} MPa, r = {rows[0][1].r:g}, "
-        f"cost {rows[0][0]:.3g}")
-    best = fit_ligand(base, rows[0][1])
-    log(f"ligand: Q_L/Q = {best.Q:g}, theta = {best.theta:g} s")
-    rows = grid_search(base, best)
-    log(f"grid at the fitted ligand: best E_ref = {rows[0][1].E_ref:g} MPa, r = {rows[0][1].r:g}, "
-        f"cost {rows[0][0]:.3g}")
-    return rows[0][1], rows
+    rows = grid_search(base, earlier_closures())
+    best = rows[0][1]
+    log(f"stage 1 (cheap): E_ref = {best.E_ref:g} MPa, p_o = {best.p_o:g} MPa, cost {rows[0][0]:.3g}")
+    return best, rows
+
+
+# ------------------------------------------------------------------ stage 2: coarse spatial runs
+def spatial_study_text(closures: Closures, scene_file: str) -> str:
+    moduli = ", ".join(f'"{E:g} MPa"' for E in SPATIAL["moduli"])
+    return (f'[study]\nname = "paper-calibration"\nbase = "{scene_file}"\n'
+            f'seeds = [{", ".join(str(s) for s in SPATIAL["seeds"])}]\nseed_keys = ["ligand.seed"]\n\n'
+            f'[set]\nmesh.cell_size = "{SPATIAL["cell_size"]:g} um"\ntime.end = "{SPATIAL["end"]:g} s"\n'
+            'output.snapshot_times = []\noutput.figures = false\noutput.vtu = false\n\n'
+            f'[grid]\nparameters.young_modulus = [{moduli}]\n')
+
+
+def spatial_stage_round(closures: Closures, folder: Path, workers: int = 2) -> dict:
+    """Run the coarse spatial check of ``closures`` into ``folder`` (resumable) and reduce it: per E the
+    mean and 95 % CI over the seeds of max phi - 1 (after the creep), the activation time and the end of
+    the last interval with phi_Lo above the lifespan threshold."""
+    from fipy_rafts.study import load_study
+    from fipy_rafts.sweep import read_summary, run_study
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "scene.toml").write_text(scene_with(closures).to_toml())
+    (folder / "calibration-study.toml").write_text(spatial_study_text(closures, "scene.toml"))
+    study = load_study(folder / "calibration-study.toml")
+    run_study(study, folder / "sweep", workers=workers, figure=False)
+    rows = [r for r in read_summary(folder / "sweep" / "summary.csv") if r.get("status") == "completed"]
+    out = {}
+    for E in SPATIAL["moduli"]:
+        sel = [r for r in rows if abs(r["parameters.young_modulus"] - E) < 1e-9]
+
+        def stat(key, shift=0.0):
+            return fr_mean_ci([r[key] - shift for r in sel if isinstance(r.get(key), float)])
+
+        out[E] = {"n": len(sel), "thickening": stat("max_phi_after_creep", 1.0),
+                  "activation": stat("activation_time"), "gone": stat("raft_lifespan_end")}
+    return out
+
+
+def fr_mean_ci(values):
+    from fipy_rafts.observables import mean_confidence_interval
+    return mean_confidence_interval(values)
+
+
+def spatial_residuals(spatial: dict) -> dict:
+    e2, e13 = spatial[2.0], spatial[13.0]
+    gone = e2["gone"][0]
+    return {"thickening_E2": e2["thickening"][0] - TARGETS["thickening_E2"],
+            "thickening_E13": e13["thickening"][0] - TARGETS["thickening_E13"],
+            "activation_E2": e2["activation"][0] - TARGETS["activation_E2"],
+            # nearly gone by 800 s: only a later end counts (no rafts at all: NaN, not a fit)
+            "gone_E2": max(0.0, gone - TARGETS["gone_E2"]) if math.isfinite(gone) else math.nan}
+
+
+def within_tolerance(res: dict) -> bool:
+    return all(math.isfinite(v) and abs(v) <= TOLERANCES[k] for k, v in res.items())
+
+
+def cheap_jacobian(closures: Closures, base=None) -> np.ndarray:
+    """d(thickening E2, thickening E13, activation, return time)/d(E_ref, p_o, Q, theta) of the cheap models
+    (forward differences), block diagonal: the mechanics block from the raft cores, the kinetics block
+    from the well-mixed model (the return time of xi to xi0 stands for the end of the soft rafts)."""
+    steps = {"E_ref": 0.5, "p_o": 0.02, "Q": 0.01, "theta": 2.0}
+
+    def values(c):
+        ev = evaluate(c, base=base)
+        return np.array([ev["per_E"][2.0]["thickening"], ev["per_E"][13.0]["thickening"],
+                         ev["activation_time"], ev["return_time"]])
+
+    v0 = values(closures)
+    J = np.zeros((4, 4))
+    for j, (name, h) in enumerate(steps.items()):
+        J[:, j] = (values(dataclasses.replace(closures, **{name: getattr(closures, name) + h})) - v0) / h
+    J[:2, 2:] = 0.0
+    J[2:, :2] = 0.0
+    return J
+
+
+def space_mapping_step(closures: Closures, res: dict) -> Closures:
+    r = np.array([res["thickening_E2"], res["thickening_E13"], res["activation_E2"],
+                  res["gone_E2"] if math.isfinite(res["gone_E2"]) else 0.0])
+    dx = -np.linalg.lstsq(cheap_jacobian(closures), r, rcond=None)[0]
+    return Closures(E_ref=round(closures.E_ref + dx[0], 1), p_o=round(max(closures.p_o + dx[1], 0.0), 3),
+                    Q=round(closures.Q + dx[2], 3), theta=round(closures.theta + dx[3], 1))
+
+
+def spatial_stage(start: Closures, output: Path, workers: int = 2, rounds: int = 3, log=print):
+    history = []
+    closures = start
+    for k in range(rounds):
+        spatial = spatial_stage_round(closures, output / f"round-{k + 1}", workers)
+        res = spatial_residuals(spatial)
+        history.append({"closures": dataclasses.asdict(closures), "spatial": _jsonable(spatial), "residuals": res})
+        log(f"stage 2, round {k + 1}: {closures}: " + ", ".join(f"{n} {v:+.3g}" for n, v in res.items()))
+        if within_tolerance(res):
+            return closures, history
+        closures = space_mapping_step(closures, res)
+    return closures, history
+
+
+def _jsonable(spatial):
+    return {f"{E:g}": {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()} for E, d in spatial.items()}
 
 
 # ------------------------------------------------------------------ report
 def achieved(ev) -> dict:
-    """The numbers of the table (plain floats, JSON-ready)."""
+    """The cheap-model numbers of the table (plain floats, JSON-ready)."""
     per = ev["per_E"]
 
     def core(E, key):
@@ -407,62 +502,39 @@ def achieved(ev) -> dict:
         return float(c[key]) if c else math.nan
 
     return {
-        "activation_time": ev["activation_time"],
-        "peak_mean_xi": ev["peak_xi"],
-        "core_phi_E5": core(5.0, "phi_core"),
-        "core_xi_E5": core(5.0, "xi_core"), "core_zeta_E5": core(5.0, "zeta_core"),
-        "core_trC_E5": core(5.0, "trC_core"), "core_Kr_E5": core(5.0, "Kr_core"),
-        "raft_viscosity_E5": core(5.0, "eta_core"), "matrix_viscosity_E5": core(5.0, "eta_matrix"),
+        "activation_time": ev["activation_time"], "peak_mean_xi": ev["peak_xi"], "return_time": ev["return_time"],
         "core_phi_E2": core(2.0, "phi_core"), "core_phi_E13": core(13.0, "phi_core"),
-        "thickening_E2": per[2.0]["thickening"], "thickening_E5": per[5.0]["thickening"],
-        "thickening_E13": per[13.0]["thickening"],
+        "rest_phi_E2": per[2.0]["phi_rest"], "rest_phi_E13": per[13.0]["phi_rest"],
         "snap_margin_E13": core(13.0, "margin_core"),
-        "peak_phi_Lo_E5": per[5.0]["peak_phi_Lo"],
-        "lifespan_E2": per[2.0]["lifespan"], "lifespan_E5": per[5.0]["lifespan"],
-        "lifespan_E13": per[13.0]["lifespan"], "gone_E5": per[5.0]["gone"],
         "rest_stable": all(d["rest_growth"] <= 0 for d in per.values()),
         "rafts_form": all(d["peak_growth"] > 0 for d in per.values()),
     }
 
 
-#: (label, paper, key, format) of the calibration table
-ROWS = (
-    ("GPCR activation, peak of well-mixed mean ξ [s]", "≈ 430 (fitted)", "activation_time", "{:.0f}"),
-    ("raft-core φ, E = 5 MPa", "1.25–1.5 (fitted)", "core_phi_E5", "{:.3f}"),
-    ("η_raft/η0 at the core, K_r (1 + τ (tr C − 3)), E = 5 MPa", "4–10 (fitted)", "raft_viscosity_E5", "{:.2f}"),
-    ("thickening φ_core/φ_rest − 1, E = 2 MPa", "0.2–0.5 (fitted)", "thickening_E2", "{:.2f}"),
-    ("thickening φ_core/φ_rest − 1, E = 13 MPa", "0.2–0.5, > E = 2 (fitted)", "thickening_E13", "{:.2f}"),
-    ("peak φ_Lo (lever rule × selector), E = 5 MPa", "φ_Ld 0.5–1 (fitted: 0.25)", "peak_phi_Lo_E5", "{:.2f}"),
-    ("raft-core φ, E = 2 / 13 MPa", "—", ("core_phi_E2", "core_phi_E13"), "{:.3f}"),
-    ("raft core ξ, ζ, K_r, E = 5 MPa", "—", ("core_xi_E5", "core_zeta_E5", "core_Kr_E5"), "{:.2f}"),
-    ("η/η0 of the matrix, E = 5 MPa", "—", "matrix_viscosity_E5", "{:.2f}"),
-    ("snap-through margin G(1 + 2/J0³) − W/J0², core, E = 13 MPa [MPa]", "> 0", "snap_margin_E13", "{:.2f}"),
-    ("lever-rule lifespan, E = 2 MPa [s]", "≈ 10 (not fitted)", "lifespan_E2", "{:.0f}"),
-    ("lever-rule lifespan, E = 13 MPa [s]", "≈ 100 (not fitted)", "lifespan_E13", "{:.0f}"),
-    ("rafts gone (lever φ_Lo < 0.05), E = 5 MPa [s]", "≈ 800 (not fitted)", "gone_E5", "{:.0f}"),
-    ("rest state stable, E = 2–13 MPa", "yes", "rest_stable", "{}"),
-    ("rafts form at the peak (unstable), E = 2–13 MPa", "yes", "rafts_form", "{}"),
-)
+def table(cheap: dict, spatial: dict) -> str:
+    """Targets against the cheap models and the coarse spatial runs (mean ± 95 % CI over the seeds)."""
+    def pm(stat, fmt):
+        m, h = stat
+        return fmt.format(m) + (f" ± {fmt.format(h)}" if math.isfinite(h) else "")
 
-
-def table(values: dict, reference: dict | None = None) -> str:
-    def fmt(vals, key, f):
-        keys = key if isinstance(key, tuple) else (key,)
-        out = []
-        for k in keys:
-            v = vals.get(k)
-            if isinstance(v, bool):
-                out.append("yes" if v else "NO")
-            elif v is None or (isinstance(v, float) and not math.isfinite(v)):
-                out.append("—")
-            else:
-                out.append(f.format(v))
-        return " / ".join(out)
-
-    lines = ["| quantity (cheap models) | paper | reference scene | calibrated base |", "|---|---|---|---|"]
-    for label, paper, key, f in ROWS:
-        ref = fmt(reference, key, f) if reference else "—"
-        lines.append(f"| {label} | {paper} | {ref} | {fmt(values, key, f)} |")
+    s2, s13 = spatial["2"], spatial["13"]
+    rows = [
+        ("max φ − 1, E = 2 MPa (Fig. 3A)", "≈ 0.20 (20–50 %)", f"{cheap['core_phi_E2'] - 1:.3f} (core)",
+         pm(s2["thickening"], "{:.3f}")),
+        ("max φ − 1, E = 13 MPa (Fig. 3A)", "≈ 0.50, > E = 2", f"{cheap['core_phi_E13'] - 1:.3f} (core)",
+         pm(s13["thickening"], "{:.3f}")),
+        ("GPCR activation, E = 2 MPa [s] (Fig. 3B)", "≈ 430", f"{cheap['activation_time']:.0f} (well-mixed)",
+         pm(s2["activation"], "{:.0f}")),
+        ("φ_Lo last above 0.05, E = 2 MPa [s] (Fig. 4)", "≤ 800 (nearly gone by 800 s)",
+         f"ξ back to ξ⁰ at {cheap['return_time']:.0f} (well-mixed)", pm(s2["gone"], "{:.0f}")),
+        ("GPCR activation, E = 13 MPa [s]", "later than soft (not fitted)", "—", pm(s13["activation"], "{:.0f}")),
+        ("rest φ, E = 2 / 13 MPa", "areal stretch ≈ 5 % (not fitted)",
+         f"{cheap['rest_phi_E2']:.3f} / {cheap['rest_phi_E13']:.3f}", "—"),
+        ("rest state stable, rafts form at the peak (E = 2–13 MPa)", "yes",
+         "yes" if cheap["rest_stable"] and cheap["rafts_form"] else "NO", "—"),
+    ]
+    lines = ["| quantity | paper | cheap models | coarse spatial runs (3 seeds) |", "|---|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
     return "\n".join(lines)
 
 
@@ -471,20 +543,18 @@ def write_base(closures: Closures, path: Path = BASE):
     data = tomllib.loads(text)
     header = (
         "# Calibrated base scene of the paper studies (runs/paper/*.toml), written by runs/paper/calibrate.py\n"
-        "# (issue 12, item 4): the reference scene with the four open closures chosen jointly by cheap models\n"
-        "# (well-mixed kinetics, a two-phase raft-core construction, linear stability); the table of targets\n"
-        "# against achieved values is in the README (\"Reproducing the paper\"). Do not edit by hand: rerun\n"
+        "# (issue 18): runs/reference.toml with the closures of Figs 3-5 fitted jointly (cheap models, then coarse\n"
+        "# spatial runs in the loop; runs/paper/README.md has the table) and the law of Figs 3-4 as the paper\n"
+        "# states it (Newtonian, 100 Pa s). Do not edit by hand: rerun\n"
         "#   python runs/paper/calibrate.py\n"
-        f"#   coupling_reference_modulus = {closures.E_ref:g} MPa   (reference scene: "
-        f"{data['parameters']['coupling_reference_modulus']})\n"
-        f"#   density_ratio              = {closures.r:g}        (reference scene: "
-        f"{data['parameters'].get('density_ratio', 1.35)})\n"
-        f"#   ligand.amount_ratio        = {closures.Q:g}       (reference scene: {data['ligand']['amount_ratio']})\n"
-        f"#   ligand.kernel_scale        = {closures.theta:g} s     (reference scene: "
-        f"{data['ligand']['kernel_scale']})\n"
-        "# Everything else is runs/reference.toml.\n\n")
+        f"#   coupling_reference_modulus = {closures.E_ref:g} MPa\n"
+        f"#   outer_pressure             = {closures.p_o:g} MPa  (Figs 3-5; Fig. 7 sets the paper's 0.8 MPa)\n"
+        f"#   ligand.amount_ratio        = {closures.Q:g}\n"
+        f"#   ligand.kernel_scale        = {closures.theta:g} s\n"
+        f"#   density_ratio              = {DENSITY_RATIO:g} (kept: K_r = 1)\n\n")
     parameters = {**data["parameters"], "coupling_reference_modulus": f"{closures.E_ref:g} MPa",
-                  "density_ratio": closures.r}
+                  "outer_pressure": f"{closures.p_o:g} MPa", "density_ratio": DENSITY_RATIO}
+    viscosity = {"law": LAW["law"], "eta0": f"{LAW['eta0'] * 1e6:g} Pa*s", "tau": data["viscosity"]["tau"]}
     body = (
         "[scene]\n"
         "name = \"paper-base\"\n"
@@ -492,7 +562,7 @@ def write_base(closures: Closures, path: Path = BASE):
         "description = \"calibrated base scene of the paper studies (runs/paper/calibrate.py)\"\n\n"
         f"[mesh]\n{_table(data['mesh'])}\n"
         f"[parameters]\n{_table(parameters)}\n"
-        f"[viscosity]\n{_table(data['viscosity'])}\n"
+        f"[viscosity]\n{_table(viscosity)}\n"
         f"[ligand]\n{_table({**data['ligand'], 'amount_ratio': closures.Q, 'kernel_scale': f'{closures.theta:g} s'})}\n"
         f"[initial]\n{_table(data['initial'])}\n"
         f"[time]\n{_table(data['time'])}\n"
@@ -514,50 +584,39 @@ def _table(d: dict) -> str:
     return "".join(f"{k} = {val(v)}\n" for k, v in d.items())
 
 
-CALIBRATION = HERE / "calibration.json"
-
-
 def stored_closures(path: Path = BASE) -> Closures:
     scene = fr.load_scene(path)
-    return Closures(E_ref=scene.parameters.coupling_reference_modulus, r=scene.parameters.density_ratio,
+    return Closures(E_ref=scene.parameters.coupling_reference_modulus, p_o=scene.parameters.outer_pressure,
                     Q=scene.ligand.amount_ratio, theta=scene.ligand.kernel_scale)
 
 
-def reference_closures() -> Closures:
-    return stored_closures(REFERENCE)
-
-
 def main(argv=None) -> int:
-    import json
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--check", action="store_true",
-                    help="rerun the search and compare with base.toml and calibration.json (writes nothing)")
+                    help="rerun both stages and compare with base.toml (writes nothing; exit 1 if it differs)")
+    ap.add_argument("--cheap", action="store_true", help="stage 1 only: print its optimum, write nothing")
+    ap.add_argument("--workers", type=int, default=2, help="dask workers of the spatial stage (default 2)")
+    ap.add_argument("--output", default="results/paper-calibration",
+                    help="folder of the spatial runs (resumable; default results/paper-calibration)")
     args = ap.parse_args(argv)
-    t0 = time.perf_counter()
-    best, rows = search()
-    ev, ev_ref = evaluate(best), evaluate(reference_closures())
-    values, ref_values = achieved(ev), achieved(ev_ref)
-    print(f"\ncalibrated: E_ref = {best.E_ref:g} MPa, r = {best.r:g}, Q_L/Q = {best.Q:g}, theta = {best.theta:g} s")
-    print("residuals: " + ", ".join(f"{k} {v:+.2f}" for k, v in residuals(ev).items()))
-    print(table(values, ref_values))
-    print("\nthe five best (E_ref, r) of the last grid: " + "; ".join(
-        f"{c.E_ref:g} MPa, {c.r:g}: cost {k:.3g}" for k, c, _ in rows[:5]))
-    for E in CORE_MODULI:   # the lifespan no closure of the grid brings to the paper's 10-100 s
-        life = [e["per_E"][E]["lifespan"] for _, _, e in rows if e["per_E"][E]["lifespan"] > 0]
-        print(f"lever-rule lifespan at E = {E:g} MPa over the last grid: " +
-              (f"{min(life):.0f}-{max(life):.0f} s where rafts form, none in {len(rows) - len(life)} of {len(rows)}"
-               if life else f"no rafts in any of {len(rows)}"))
-    tau = fr.load_scene(REFERENCE).viscosity.tau
-    print("\nwhat the law needs on a homogeneous state (eta/eta0 = K_r (1 + tau (tr C - 3))):")
-    needs = []
-    for ratio in (4.0, 10.0):
-        for kr in sorted({1.0, values["core_Kr_E5"], ref_values["core_Kr_E5"]}):
-            n = law_needs(tau, ratio, kr)
-            needs.append(n)
-            print(f"  {ratio:g}x with K_r = {kr:.3f}: tr C = {n['trC']:.4f}, J0 = {n['J0']:.4f}, phi = {n['phi']:.4f}")
-    print(f"\n({time.perf_counter() - t0:.1f} s)")
-    record = {"closures": dataclasses.asdict(best), "achieved": values, "reference_scene": ref_values,
-              "residuals": residuals(ev), "targets": {k: v for k, v in TARGETS.items()}, "law_needs": needs}
+    t0, c0 = time.perf_counter(), time.process_time()
+    start, rows = cheap_stage()
+    print("the five best (E_ref, p_o) of stage 1: " + "; ".join(
+        f"{c.E_ref:g} MPa, {c.p_o:g} MPa: cost {k:.3g}" for k, c, _ in rows[:5]))
+    print(f"(stage 1: {time.perf_counter() - t0:.0f} s wall, {time.process_time() - c0:.0f} s CPU)")
+    if args.cheap:
+        return 0
+    best, history = spatial_stage(start, Path(args.output), workers=args.workers)
+    ev = evaluate(best)
+    cheap = achieved(ev)
+    print(f"\ncalibrated: E_ref = {best.E_ref:g} MPa, p_o = {best.p_o:g} MPa, Q_L/Q = {best.Q:g}, "
+          f"theta = {best.theta:g} s ({len(history)} spatial round(s))")
+    print(table(cheap, history[-1]["spatial"]))
+    print(f"\n({time.perf_counter() - t0:.0f} s wall, {time.process_time() - c0:.0f} s CPU in this process; "
+          "the spatial runs' CPU is in their provenance)")
+    record = {"closures": dataclasses.asdict(best), "stage1": dataclasses.asdict(start),
+              "cheap": cheap, "cheap_residuals": cheap_residuals(ev), "spatial_rounds": history,
+              "targets": TARGETS, "tolerances": TOLERANCES, "spatial_settings": {**SPATIAL, "seeds": list(SPATIAL["seeds"])}}
     if args.check:
         stored = stored_closures()
         same = dataclasses.astuple(stored) == dataclasses.astuple(best)

@@ -1,17 +1,19 @@
-"""Figures and tables of the paper studies (issue 12, item 3), from the sweeps' outputs.
+"""Figures and tables of the paper studies (issue 18), from the sweeps' outputs and from the model core.
 
-    python runs/paper/figures.py results/paper-A                  # one sweep folder (its study.toml names it)
-    python runs/paper/figures.py results/paper-*  --out runs/paper/figures
+    python runs/paper/figures.py --model --out runs/paper/figures                 # Figs 1 and 5A (no runs)
+    python runs/paper/figures.py results/paper-fig3B --out runs/paper/figures      # one sweep folder
+    python runs/paper/figures.py results/paper-* --out runs/paper/figures          # every study given
 
-Each sweep folder (`fipy-rafts sweep runs/paper/<study>.toml`) holds `study.toml`, `summary.csv` and the
-run folders. For each one this writes, into --out (default: the sweep folder):
+Each sweep folder (`fipy-rafts sweep runs/paper/<study>.toml`) holds `study.toml`, `summary.csv` and the run
+folders. Some figures draw on two studies with the same base scene (the 100 Pa s bars of Fig. 3A and the
+weak membrane of Figs 3C-D are Fig. 3B runs; the tau0 runs of Fig. 5B are the calibrated-p_o runs of Fig. 6):
+pass both folders. For each study this writes, into --out (default: the sweep folder):
 
-    <study>.png   the study's figure (Agg backend)
-    <study>.md    its table against the paper's numbers (model guide §8), one verdict per claim
+    <study>.png   the figure, drawn as the paper draws it (Agg backend)
+    <study>.md    its table (mean ± 95 % CI over the seeds) and one verdict per claim of the paper
 
-and prints the table. Reads only the sweep's files (fipy_rafts.sweep.read_summary, fipy_rafts.read_timeseries,
-fipy_rafts.read_snapshot); any number of seeds, missing runs are left out (a run that did not complete is
-listed under the table). Cost: a few seconds.
+and prints the table. Reads only the sweeps' files (fipy_rafts.sweep.read_summary, fipy_rafts.read_timeseries,
+fipy_rafts.read_snapshot); missing runs are left out and listed. Cost: a few seconds per study.
 """
 from __future__ import annotations
 
@@ -31,11 +33,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import fipy_rafts as fr  # noqa: E402
+from fipy_rafts.double_well import double_well_energy  # noqa: E402
+from fipy_rafts.observables import RICH_LEVEL, mean_confidence_interval, raft_selector  # noqa: E402
+from fipy_rafts.stability import rest_phi_and_creep_time  # noqa: E402
 from fipy_rafts.sweep import read_summary  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 FIGURES = HERE / "figures"
+BASE = HERE / "base.toml"
 MPa_s_to_Pa_s = 1e6
+TAU0 = 17.35
 
 
 # ------------------------------------------------------------------ reading a sweep
@@ -47,11 +54,6 @@ class Sweep:
         study = tomllib.loads((self.folder / "study.toml").read_text())
         self.name = study["study"]["name"]
         self.all_rows = read_summary(self.folder / "summary.csv")
-        for r in self.all_rows:
-            # max phi after t = 0 (the summary's max_phi counts phi = 1 at t = 0): phi_rest (1 + max thickening)
-            rest, thick = r.get("rest_phi"), r.get("max_thickening")
-            r["max_phi_after_start"] = rest * (1 + thick) if isinstance(rest, float) and isinstance(thick, float) \
-                else math.nan
         self.rows = [r for r in self.all_rows if r.get("status") == "completed"]
         self.failed = [r for r in self.all_rows if r.get("status") != "completed"]
         lead = list(self.all_rows[0]) if self.all_rows else []
@@ -61,13 +63,30 @@ class Sweep:
     def series(self, row) -> dict:
         return fr.read_timeseries(self.folder / row["folder"] / "timeseries.csv")
 
-    def snapshots(self, row) -> list[Path]:
-        return sorted((self.folder / row["folder"] / "snapshots").glob("t*.npz"))
+    def snapshot(self, row, t: float):
+        """The run's snapshot at time t (None without one)."""
+        for path in sorted((self.folder / row["folder"] / "snapshots").glob("t*.npz")):
+            s = fr.read_snapshot(path)
+            if abs(s["t"] - t) < 1e-6:
+                return s
+        return None
 
-    def groups(self, *keys) -> dict:
+    def scene(self, row):
+        return fr.load_scene(self.folder / row["folder"] / "scene.toml")
+
+    def value(self, row, key: str):
+        """A scene value of a row: its study column, else the run's resolved scene (internal units)."""
+        if row.get(key) is not None:
+            return row[key]
+        if "_scene" not in row:
+            row["_scene"] = self.scene(row)
+        section, name = key.split(".")
+        return getattr(getattr(row["_scene"], section), name)
+
+    def groups(self, *keys, rows=None) -> dict:
         """Completed rows grouped by the values of ``keys`` (the seeds of one setting together)."""
         out = defaultdict(list)
-        for r in self.rows:
+        for r in self.rows if rows is None else rows:
             out[tuple(r.get(k) for k in keys)].append(r)
         return dict(sorted(out.items(), key=lambda kv: tuple(_sortable(v) for v in kv[0])))
 
@@ -80,21 +99,21 @@ def _values(rows, key):
     return np.array([r[key] if isinstance(r.get(key), float) else math.nan for r in rows], dtype=float)
 
 
+def _ci(rows, key):
+    """(mean, 95 % half width) over the seeds (NaN half width for one seed)."""
+    return mean_confidence_interval(_values(rows, key))
+
+
 def _stat(rows, key, fmt="{:.3g}"):
-    """'mean (min–max)' over the seeds, or the value of a single run."""
-    v = _values(rows, key)
-    v = v[np.isfinite(v)]
-    if not v.size:
+    """'mean ± 95 % CI' over the seeds, or the value of a single run."""
+    m, h = _ci(rows, key)
+    if not math.isfinite(m):
         return "—"
-    if v.size == 1:
-        return fmt.format(v[0])
-    return f"{fmt.format(v.mean())} ({fmt.format(v.min())}–{fmt.format(v.max())})"
+    return fmt.format(m) + (f" ± {fmt.format(h)}" if math.isfinite(h) else "")
 
 
 def _mean(rows, key):
-    v = _values(rows, key)
-    v = v[np.isfinite(v)]
-    return float(v.mean()) if v.size else math.nan
+    return _ci(rows, key)[0]
 
 
 def _markdown(header, body) -> str:
@@ -117,287 +136,527 @@ def _monotone(values, increasing=True):
 
 
 def _eta_label(eta_MPa_s):
-    return f"η0 = {eta_MPa_s * MPa_s_to_Pa_s:g} Pa·s"
+    return f"η = {eta_MPa_s * MPa_s_to_Pa_s:g} Pa·s"
 
 
-def _xi_rich_fraction(sw: Sweep, row, t: float, level: float = 0.5) -> float:
-    """Area fraction (reference areas) with ξ > level in the run's snapshot at time t (NaN without one)."""
-    for path in sw.snapshots(row):
-        s = fr.read_snapshot(path)
-        if abs(s["t"] - t) < 1e-6:
-            a = s["cell_areas"]
-            return float(a[s["fields"]["xi"] > level].sum() / a.sum())
-    return math.nan
+def _bars(ax, groups, key, xlabels, label=None, offset=0.0, width=0.8, color=None):
+    """Bars of the seed means with 95 % CI error bars, one per group."""
+    x = np.arange(len(groups)) + offset
+    stats = [_ci(rows, key) for rows in groups]
+    m = [s[0] for s in stats]
+    h = [s[1] if math.isfinite(s[1]) else 0.0 for s in stats]
+    ax.bar(x, m, width, yerr=h, capsize=3, label=label, color=color)
+    ax.set_xticks(np.arange(len(groups)) + (0 if offset == 0 else 0), xlabels)
+    return m
 
 
-def _resolved_viscosity(series, min_fraction=0.02):
-    """η̄_raft/η0 where rafts are resolved (φ_Lo ≥ min_fraction), NaN elsewhere."""
-    lo = np.asarray(series["phi_Lo"], dtype=float)
-    return np.where(lo >= min_fraction, np.asarray(series["raft_viscosity_ratio"], dtype=float), np.nan)
-
-
-# ------------------------------------------------------------------ the studies
-def study_A(sw: Sweep, out: Path):
-    E, eta = "parameters.young_modulus", "viscosity.eta0"
-    groups = sw.groups(eta, E)
-    body = [[_eta_label(k[0]), f"{k[1]:g}", len(rows), _stat(rows, "max_phi_after_start", "{:.3f}"),
-             _stat(rows, "max_thickening", "{:.2f}"), _stat(rows, "max_thickening_time", "{:.0f}")]
-            for k, rows in groups.items()]
-    table = _markdown(["viscosity", "E [MPa]", "seeds", "max φ (t > 0)", "max φ/φ_rest − 1", "t(max φ) [s]"],
-                      body)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
-    claims = []
-    by_eta = defaultdict(list)
-    for (e, mod), rows in groups.items():
-        by_eta[e].append((mod, rows))
-    for e, items in sorted(by_eta.items()):
-        xs = [m for m, _ in items]
-        for ax, key in zip(axes, ("max_phi_after_start", "max_thickening")):
-            ax.plot(xs, [_mean(r, key) for _, r in items], "o-", label=_eta_label(e))
-            for m, r in items:
-                ax.plot([m] * len(r), _values(r, key), ".", color="0.6")
-        absolute = _monotone([_mean(r, "max_phi_after_start") for _, r in items])
-        claims.append((f"max φ grows with E at {_eta_label(e)}", absolute,
-                       ", ".join(f"{m:g} MPa: {_mean(r, 'max_phi_after_start'):.3f}" for m, r in items)))
-        grows = _monotone([_mean(r, "max_thickening") for _, r in items])
-        claims.append((f"max φ/φ_rest − 1 grows with E at {_eta_label(e)}", grows,
-                       ", ".join(f"{m:g} MPa: {_mean(r, 'max_thickening'):.3f}" for m, r in items)))
-    axes[0].axhspan(1.2, 1.5, color="C2", alpha=0.15, label="paper φ − 1: 20–50 %")
-    axes[1].axhspan(0.2, 0.5, color="C2", alpha=0.15, label="paper: 20–50 %")
-    axes[0].set(xlabel="E [MPa]", ylabel="max φ (t > 0)")
-    axes[1].set(xlabel="E [MPa]", ylabel="max φ / φ_rest − 1")
-    axes[0].legend(fontsize=7)
-    fig.suptitle("A: largest thickness stretch against E")
-    th = _values(sw.rows, "max_thickening")
-    ph = _values(sw.rows, "max_phi_after_start")
-    claims.insert(0, ("φ − 1 of 20–50 % (read as max φ − 1)",
-                      bool(np.all((ph > 1.2) & (ph < 1.5))) if ph.size else None,
-                      f"max φ − 1 from {np.nanmin(ph) - 1:.2f} to {np.nanmax(ph) - 1:.2f}"
-                      if ph.size else "no runs"))
-    claims.insert(1, ("20–50 % read over the rest state (max φ/φ_rest − 1)",
-                      bool(np.all((th > 0.2) & (th < 0.5))) if th.size else None,
-                      f"from {np.nanmin(th):.2f} to {np.nanmax(th):.2f}" if th.size else "no runs"))
-    etas = sorted(by_eta)
-    if len(etas) == 2:
-        lo, hi = (dict((m, _mean(r, "max_phi_after_start")) for m, r in by_eta[e]) for e in etas)
-        diffs = [abs(hi[m] - lo[m]) / lo[m] for m in lo if m in hi]
-        claims.append(("the viscosity barely matters (max φ within 5 %)",
-                       bool(max(diffs) < 0.05) if diffs else None,
-                       f"largest relative difference {max(diffs):.3f}" if diffs else "—"))
-    return fig, table, claims
-
-
-def study_B(sw: Sweep, out: Path):
-    E = "parameters.young_modulus"
-    groups = sw.groups(E)
-    for rows in groups.values():
-        for r in rows:
-            r["xi_rich_800"] = _xi_rich_fraction(sw, r, 800.0)
-            r["xi_rich_last"] = _xi_rich_fraction(sw, r, r.get("t_end") or math.nan)
-    body = [[f"{k[0]:g}", len(r), _stat(r, "activation_time", "{:.0f}"), _stat(r, "raft_lifespan", "{:.0f}"),
-             _stat(r, "peak_phi_Lo", "{:.2f}"), _stat(r, "xi_rich_800", "{:.3f}"), _stat(r, "xi_rich_last", "{:.3f}")]
-            for k, r in groups.items()]
-    table = _markdown(["E [MPa]", "seeds", "activation [s]", "lifespan (φ_Lo > 0.05) [s]", "peak φ_Lo",
-                       "area ξ > 0.5 at 800 s", "area ξ > 0.5 at the end"], body)
-    mods = [k[0] for k in groups]
-    act = [_mean(r, "activation_time") for r in groups.values()]
-    life = [_mean(r, "raft_lifespan") for r in groups.values()]
-    rich800 = [_mean(r, "xi_rich_800") for r in groups.values()]
-    rich_end = [_mean(r, "xi_rich_last") for r in groups.values()]
-    # the maps: xi at the snapshot times, seed of the first row, three moduli (smallest, middle, largest)
-    pick = [mods[0], 5.0 if 5.0 in mods else mods[len(mods) // 2], mods[-1]] if len(mods) >= 3 else mods
-    maps = [(m, groups[(m,)][0]) for m in dict.fromkeys(pick)]
-    times = max((len(sw.snapshots(r)) for _, r in maps), default=0)
-    fig = plt.figure(figsize=(9, 3.2 + 2.0 * len(maps)), layout="constrained")
-    sub = fig.subfigures(2, 1, height_ratios=[3.2, 2.0 * max(len(maps), 1)])
-    ax = sub[0].subplots(1, 2)
-    for a, y, lab in ((ax[0], "activation_time", "activation [s]"), (ax[1], "raft_lifespan", "lifespan [s]")):
-        a.plot(mods, [_mean(r, y) for r in groups.values()], "o-")
-        for m, r in zip(mods, groups.values()):
-            a.plot([m] * len(r), _values(r, y), ".", color="0.6")
-        a.set(xlabel="E [MPa]", ylabel=lab)
-    ax[0].axhline(430, color="C2", ls="--", label="paper ≈ 430 s (soft)")
-    ax[1].axhline(10, color="C2", ls="--", label="paper ≈ 10 s soft")
-    ax[1].axhline(100, color="C3", ls=":", label="paper ≤ 100 s stiff")
-    for a in ax:
-        a.legend(fontsize=7)
-    if times:
-        grid = sub[1].subplots(len(maps), times, squeeze=False)
-        for i, (m, row) in enumerate(maps):
-            for j, snap in enumerate(sw.snapshots(row)):
-                s = fr.read_snapshot(snap)
-                g = grid[i, j]
-                g.tripcolor(*s["vertices"].T, s["triangles"], facecolors=s["fields"]["xi"], vmin=0, vmax=1.1,
-                            cmap="viridis")
-                g.set(aspect="equal", xticks=[], yticks=[])
-                g.set_title(f"E {m:g}, t {s['t']:g} s", fontsize=7)
-    sub[0].suptitle("B: activation and raft lifespan against E; maps of ξ")
-    claims = [
-        ("activation ≈ 430 s at the softest E", abs(act[0] - 430) < 30 if act else None,
-         f"{act[0]:.0f} s at {mods[0]:g} MPa" if act else "—"),
-        ("stiffer → later activation", _monotone(act), ", ".join(f"{a:.0f}" for a in act)),
-        ("lifespan ≈ 10 s when soft (rafts present)", (0 < life[0] < 30) if life else None,
-         f"{life[0]:.0f} s at {mods[0]:g} MPa" + (" (no raft: φ_Lo never above the threshold)" if life and life[0] == 0
-                                                 else "") if life else "—"),
-        ("stiffer → longer lifespan", _monotone(life), ", ".join(f"{v:.0f}" for v in life)),
-        ("the stiff lifespan is ≈ 100 s (50–200 s)", (50 <= life[-1] <= 200) if life else None,
-         f"{life[-1]:.0f} s at {mods[-1]:g} MPa" if life else "—"),
-        ("soft ξ-rich islands nearly gone by 800 s (area ξ > 0.5 below 0.05 at the softest E)",
-         (rich800[0] < 0.05) if rich800 and math.isfinite(rich800[0]) else None,
-         ", ".join(f"{m:g} MPa: {v:.3f}" for m, v in zip(mods, rich800))),
-        ("stiffer → more persistent islands (area ξ > 0.5 at the end grows with E)", _monotone(rich_end)
-         if rich_end else None, ", ".join(f"{m:g} MPa: {v:.3f}" for m, v in zip(mods, rich_end))),
-    ]
-    return fig, table, claims
-
-
-def study_CD(sw: Sweep, out: Path):
-    eta = "viscosity.eta0"
-    groups = sw.groups(eta)
-    for rows in groups.values():
-        for r in rows:     # from the series: a tough membrane never ends its creep (no max_thickening)
-            s = sw.series(r)
-            t, phi = np.asarray(s["t"], dtype=float), np.asarray(s["phi_max"], dtype=float)
-            k = int(np.argmax(np.where(t > 0, phi, -np.inf)))
-            r["max_phi_series"], r["max_phi_series_time"] = float(phi[k]), float(t[k])
-            # the raft thickening over the membrane mean, free of the slow creep of a tough membrane
-            excess = phi - np.asarray(s["phi_mean"], dtype=float)
-            j = int(np.nanargmax(excess))
-            r["excess"], r["excess_time"] = float(excess[j]), float(t[j])
-    body = [[_eta_label(k[0]), len(r), _stat(r, "activation_time", "{:.0f}"), _stat(r, "max_phi_series", "{:.3f}"),
-             _stat(r, "max_phi_series_time", "{:.0f}"), _stat(r, "excess", "{:.3f}"),
-             _stat(r, "excess_time", "{:.0f}"), _stat(r, "peak_phi_Lo", "{:.2f}")] for k, r in groups.items()]
-    table = _markdown(["case", "seeds", "activation [s]", "max φ (t > 0)", "t(max φ) [s]", "max (max φ − mean φ)",
-                       "its time [s]", "peak φ_Lo"], body)
-    fig, ax = plt.subplots(1, 3, figsize=(11, 3.2), layout="constrained")
-    for i, (k, rows) in enumerate(groups.items()):
-        for j, r in enumerate(rows):
-            s = sw.series(r)
-            kw = dict(color=f"C{i}", alpha=1.0 if j == 0 else 0.35, label=_eta_label(k[0]) if j == 0 else None)
-            ax[0].plot(s["t"], s["xi_mean"], **kw)
-            ax[1].plot(s["t"], s["phi_max"], **kw)
-            ax[2].plot(s["t"], s["phi_Lo"], **kw)
-    for a, lab in zip(ax, ("mean ξ", "max φ", "φ_Lo")):
-        a.set(xlabel="t [s]", ylabel=lab)
-    ax[0].legend(fontsize=7)
-    fig.suptitle("C/D: weak against tough membranes")
-    keys = list(groups)
-    act = [_mean(groups[k], "activation_time") for k in keys]
-    mphi = [_mean(groups[k], "excess") for k in keys]
-    tphi = [_mean(groups[k], "excess_time") for k in keys]
-    tmax = [_mean(groups[k], "max_phi_series_time") for k in keys]
-    claims = [
-        ("the same GPCR kinetics (activation within 5 %)",
-         bool(max(act) - min(act) < 0.05 * min(act)) if act else None, ", ".join(f"{a:.0f} s" for a in act)),
-        ("tough → weaker thickening (max φ − mean φ)", _monotone(mphi, increasing=False),
-         ", ".join(f"{v:.3f}" for v in mphi)),
-        ("tough → slower (later max φ)", _monotone(tmax), ", ".join(f"{v:.0f} s" for v in tmax)),
-        ("tough → slower (later peak of max φ − mean φ)", _monotone(tphi), ", ".join(f"{v:.0f} s" for v in tphi)),
-    ]
-    return fig, table, claims
-
-
-def study_tau(sw: Sweep, out: Path):
-    tau = "viscosity.tau"
-    groups = sw.groups(tau)
-    body = [[f"{k[0]:g}", len(r), _stat(r, "raft_viscosity_ratio_resolved", "{:.2f}"),
-             _stat(r, "raft_viscosity_ratio_resolved_time", "{:.0f}"), _stat(r, "max_phi_after_start", "{:.3f}"),
-             _stat(r, "peak_phi_Lo", "{:.2f}")] for k, r in groups.items()]
-    table = _markdown(["τ", "seeds", "peak η̄_raft/η0 (φ_Lo ≥ min fraction)", "its time [s]", "max φ",
-                       "peak φ_Lo"], body)
-    fig, ax = plt.subplots(figsize=(6, 3.4), layout="constrained")
-    for i, (k, rows) in enumerate(groups.items()):
-        for j, r in enumerate(rows):
-            s = sw.series(r)
-            ax.plot(s["t"], _resolved_viscosity(s, r.get("min_raft_fraction") or 0.02), color=f"C{i}",
-                    alpha=1.0 if j == 0 else 0.35, label=f"τ = {k[0]:g}" if j == 0 else None)
-    ax.axhspan(4, 10, color="C2", alpha=0.15, label="paper: 4–10× at peak")
-    ax.set(xlabel="t [s]", ylabel="η̄_raft/η0 (where φ_Lo ≥ min fraction)")
-    ax.legend(fontsize=7)
-    fig.suptitle("τ: raft viscosity against time")
-    peaks = [_mean(r, "raft_viscosity_ratio_resolved") for r in groups.values()]
-    taus = [k[0] for k in groups]
-    mid = peaks[len(peaks) // 2] if peaks else math.nan
-    claims = [("4–10× at peak activity (τ0)", (4 <= mid <= 10) if math.isfinite(mid) else None,
-               f"{mid:.2f} at τ = {taus[len(taus) // 2]:g}" if peaks else "—"),
-              ("grows with τ", _monotone(peaks), ", ".join(f"{p:.2f}" for p in peaks))]
-    return fig, table, claims
-
-
-def study_po(sw: Sweep, out: Path):
-    po = "parameters.outer_pressure"
-    groups = sw.groups(po)
-    obs = (("raft_viscosity_ratio_resolved", "peak η̄_raft/η0", "{:.2f}"),
-           ("max_phi_after_start", "max φ (t > 0)", "{:.3f}"),
-           ("max_thickening", "max φ/φ_rest − 1", "{:.2f}"), ("peak_phi_Lo", "peak φ_Lo", "{:.2f}"))
-    body = [[f"{k[0]:g}", len(r)] + [_stat(r, o, f) for o, _, f in obs] for k, r in groups.items()]
-    table = _markdown(["p_o [MPa]", "seeds"] + [lab for _, lab, _ in obs], body)
-    fig, ax = plt.subplots(1, len(obs), figsize=(12, 3.0), layout="constrained")
-    xs = [k[0] for k in groups]
-    claims = []
-    for a, (o, lab, _) in zip(ax, obs):
-        means = [_mean(r, o) for r in groups.values()]
-        a.plot(xs, means, "o-")
-        for x, r in zip(xs, groups.values()):
-            a.plot([x] * len(r), _values(r, o), ".", color="0.6")
-        a.set(xlabel="p_o [MPa]", ylabel=lab)
-        claims.append((f"{lab} falls with p_o", _monotone(means, increasing=False),
-                       ", ".join(f"{v:.3g}" for v in means)))
-    fig.suptitle("p_o: raft viscosity, thickening and φ_Lo against the outer pressure")
-    return fig, table, claims
-
-
-def study_phiLd(sw: Sweep, out: Path):
-    Q, n = "ligand.amount_ratio", "ligand.spot_count"
-    rows = sw.rows
-    def plain(v):
-        return f"{v:g}" if isinstance(v, float) else str(v)
-
-    body = [[plain(r.get(n) if r.get(n) is not None else r.get("case")), f"{r[Q]:g}", plain(r.get("seed")),
-             f"{1 - r['peak_phi_Lo']:.2f}", f"{r['raft_viscosity_ratio_resolved']:.2f}"
-             if math.isfinite(r.get("raft_viscosity_ratio_resolved", math.nan)) else "—"]
-            for r in sorted(rows, key=lambda r: (r.get(n) or 0, r[Q], r.get("seed") or 0))]
-    table = _markdown(["pattern (spots)", "Q_L/Q", "seed", "φ_Ld = 1 − peak φ_Lo", "peak η̄_raft/η0"], body)
-    fig, ax = plt.subplots(figsize=(6, 3.4), layout="constrained")
-    cases = defaultdict(list)
+def _seed_mean_series(sw: Sweep, rows, column, t_grid):
+    """The seeds' mean of a time-series column on a common time grid (linear interpolation)."""
+    curves = []
     for r in rows:
-        cases[r.get("case") or r.get(n)].append(r)
-    for i, (c, rs) in enumerate(cases.items()):
-        ax.plot(1 - _values(rs, "peak_phi_Lo"), _values(rs, "raft_viscosity_ratio_resolved"), "o", color=f"C{i}",
-                label=str(c))
-    ax.set(xlabel="φ_Ld = 1 − peak φ_Lo", ylabel="peak η̄_raft/η0 (raft-selector mean with K_r)")
-    ax.legend(fontsize=7)
-    fig.suptitle("φ_Ld: raft viscosity against the disordered fraction")
-    ld = 1 - _values(rows, "peak_phi_Lo")
-    v = _values(rows, "raft_viscosity_ratio_resolved")
-    ok = np.isfinite(ld) & np.isfinite(v)
-    claims = [("φ_Ld spans 0.5–1", bool(ld.size and np.nanmin(ld) <= 0.55 and np.nanmax(ld) >= 0.95)
-               if ld.size else None, f"{np.nanmin(ld):.2f}–{np.nanmax(ld):.2f}" if ld.size else "—")]
-    if ok.sum() >= 2:
-        ordered, disordered = v[ok][np.argmin(ld[ok])], v[ok][np.argmax(ld[ok])]
-        ratio = ordered / disordered
-        claims.append(("≈ 2× viscosity from mostly disordered to mostly ordered (η̄_raft/η0 at the smallest "
-                       "over that at the largest φ_Ld with rafts)", 1.5 <= ratio <= 2.5, f"{ratio:.2f}"))
-    else:
-        claims.append(("≈ 2× viscosity from disordered to ordered", None, "fewer than two runs with rafts"))
+        s = sw.series(r)
+        curves.append(np.interp(t_grid, s["t"], s[column], left=np.nan, right=np.nan))
+    return np.nanmean(np.array(curves), axis=0) if curves else np.full(t_grid.shape, np.nan)
+
+
+def _contrast_cell(rows):
+    """The raft-to-matrix viscosity ratio η̄_raft/η̄_Ld at the activation time, for every table."""
+    return _stat(rows, "raft_matrix_viscosity_ratio_at_activation", "{:.2f}")
+
+
+CONTRAST_HEADER = "η̄_raft/η̄_Ld at activation"
+
+
+def _e_label(E):
+    return f"{E:g}"
+
+
+def _combine(main: Sweep, extra: Sweep | None, keep, keys=()) -> list:
+    """Completed rows of ``main`` and the rows of ``extra`` that ``keep`` selects (or none without it), each
+    with the scene values ``keys`` filled in (from its study columns or its run's scene)."""
+    rows = [dict(r) for r in main.rows]
+    if extra is not None:
+        rows += [dict(r, _sweep=extra) for r in extra.rows if keep(extra, r)]
+    for r in rows:
+        for k in keys:
+            r[k] = _sweep_of(r, main).value(r, k)
+    return rows
+
+
+def _sweep_of(row, default: Sweep) -> Sweep:
+    return row.get("_sweep", default)
+
+
+# ------------------------------------------------------------------ Fig. 3B and Fig. 4
+def fig3B(sw: Sweep, out: Path, others):
+    by_E = sw.groups("parameters.young_modulus")
+    moduli = [k[0] for k in by_E]
+    groups = list(by_E.values())
+    body = [[_e_label(E), len(rows), _stat(rows, "activation_time", "{:.0f}"),
+             _stat(rows, "raft_duration_longest", "{:.0f}"), _stat(rows, "raft_duration_total", "{:.0f}"),
+             _stat(rows, "raft_first_time", "{:.0f}"), _stat(rows, "raft_lifespan_end", "{:.0f}"),
+             _stat(rows, "max_phi_after_creep", "{:.3f}"), _contrast_cell(rows)]
+            for E, rows in zip(moduli, groups)]
+    header = ["E [MPa]", "seeds", "activation [s]", "longest raft interval (max φ > φ̄) [s]",
+              "total raft time [s]", "rafts first [s]", "φ_Lo last > 0.05 [s]", "max φ", CONTRAST_HEADER]
+    table = _markdown(header, body)
+
+    # Fig. 4: the GPCR-rich and MRP-rich domains over time, and the maps of xi
+    times = (300.0, 430.0, 600.0, 800.0, 1200.0)
+    dom = [[_e_label(E)] + [f"{_at(sw, rows, 'xi_rich_domains', t):.1f} / {_at(sw, rows, 'zeta_rich_domains', t):.1f}"
+                            for t in times] for E, rows in zip(moduli, groups)]
+    share = [[_e_label(E)] + [f"{_at(sw, rows, 'raft_xi_rich_fraction', t):.2f} / "
+                              f"{_at(sw, rows, 'raft_zeta_rich_fraction', t):.2f}" for t in times]
+             for E, rows in zip(moduli, groups)]
+    area = {E: [_at(sw, rows, "xi_rich_area_fraction", t) for t in times] for E, rows in zip(moduli, groups)}
+    table += ("\n\nGPCR-rich / MRP-rich domains (ξ > 0.5 / ζ > 0.5, connected components; mean over the seeds):\n\n"
+              + _markdown(["E [MPa]"] + [f"{t:g} s" for t in times], dom)
+              + "\n\nShare of the raft area (selector-weighted) that is GPCR-rich / MRP-rich:\n\n"
+              + _markdown(["E [MPa]"] + [f"{t:g} s" for t in times], share)
+              + "\n\nArea fraction GPCR-rich (ξ > 0.5):\n\n"
+              + _markdown(["E [MPa]"] + [f"{t:g} s" for t in times],
+                          [[_e_label(E)] + [f"{v:.3f}" for v in area[E]] for E in moduli]))
+
+    fig = plt.figure(figsize=(12, 7.5), layout="constrained")
+    top, bottom = fig.subfigures(2, 1, height_ratios=[1, 1.3])
+    axes = top.subplots(1, 3)
+    labels = [f"{E:g}" for E in moduli]
+    _bars(axes[0], groups, "activation_time", labels)
+    axes[0].axhline(430, color="k", ls=":", lw=1, label="paper, soft: ≈ 430 s")
+    axes[0].set(xlabel="E [MPa]", ylabel="GPCR activation [s]", title="3B: activation (peak of mean ξ)")
+    axes[0].legend(fontsize=7)
+    lo = [_ci(rows, "activation_time")[0] for rows in groups]
+    axes[0].set_ylim(min(v for v in lo if math.isfinite(v)) - 60 if any(map(math.isfinite, lo)) else 0, None)
+    _bars(axes[1], groups, "raft_duration_longest", labels)
+    axes[1].plot([0, len(groups) - 1], [10, 100], "k:", lw=1, label="paper: ≈ 10 s soft → ≈ 100 s stiff")
+    axes[1].set(xlabel="E [MPa]", ylabel="longest raft interval [s]", title="3B: raft duration (max φ > φ̄)",
+                yscale="log")
+    axes[1].legend(fontsize=7)
+    t_grid = np.linspace(0, 1800, 361)
+    for E, rows in zip(moduli, groups):
+        axes[2].plot(t_grid, _seed_mean_series(sw, rows, "phi_Lo", t_grid), label=f"E = {E:g} MPa")
+    axes[2].axvline(800, color="k", ls=":", lw=1)
+    axes[2].set(xlabel="t [s]", ylabel="φ_Lo (seed mean)", title="ordered fraction over time")
+    axes[2].legend(fontsize=7)
+    _maps(bottom, sw, by_E, (2.0, 5.0, 13.0), times, "xi", "ξ", vmin=0.0, vmax=1.0)
+
+    E_soft, E_stiff = moduli[0], moduli[-1]
+    soft, stiff = groups[0], groups[-1]
+    act = [_mean(rows, "activation_time") for rows in groups]
+    dur = [_mean(rows, "raft_duration_longest") for rows in groups]
+    end_soft = _mean(soft, "raft_lifespan_end")
+    claims = [
+        ("activation ≈ 430 s on the soft membrane (± 20 s)", abs(act[0] - 430) <= 20,
+         f"{act[0]:.0f} s at {E_soft:g} MPa"),
+        ("stiffer → later activation", _monotone(act), ", ".join(f"{a:.0f}" for a in act)),
+        ("raft duration ≈ 10 s on the soft membrane (1-30 s)", 1 <= dur[0] <= 30 if math.isfinite(dur[0]) else None,
+         f"longest interval {dur[0]:.0f} s at {E_soft:g} MPa"),
+        ("stiff raft duration up to ≈ 100 s (50-200 s)", 50 <= dur[-1] <= 200 if math.isfinite(dur[-1]) else None,
+         f"{dur[-1]:.0f} s at {E_stiff:g} MPa (the run ends at {_mean(stiff, 't_end'):.0f} s)"),
+        ("stiffer → longer raft duration", _monotone(dur), ", ".join(f"{d:.0f}" for d in dur)),
+        ("soft ordered domains nearly gone by 800 s (φ_Lo last above 0.05 by 800 s)",
+         end_soft <= 800 if math.isfinite(end_soft) else None, f"{end_soft:.0f} s at {E_soft:g} MPa"),
+        ("Fig. 4: islands more persistent on stiffer membranes (area ξ > 0.5 at 800 s grows with E)",
+         _monotone([area[E][3] for E in moduli]), ", ".join(f"{E:g}: {area[E][3]:.3f}" for E in moduli)),
+    ]
     return fig, table, claims
 
 
-STUDIES = {"paper-A": study_A, "paper-B": study_B, "paper-CD": study_CD, "paper-tau": study_tau,
-           "paper-po": study_po, "paper-phiLd": study_phiLd}
-TITLES = {"paper-A": "A: thickening against E", "paper-B": "B: activation and lifespan against E",
-          "paper-CD": "C/D: weak against tough", "paper-tau": "τ: raft viscosity against time",
-          "paper-po": "p_o: outer pressure", "paper-phiLd": "φ_Ld: ligand amount and pattern"}
+def _at(sw: Sweep, rows, column, t):
+    """Seed mean of a time-series column at time t."""
+    vals = []
+    for r in rows:
+        s = _sweep_of(r, sw).series(r)
+        if s["t"][0] <= t <= s["t"][-1]:
+            vals.append(float(np.interp(t, s["t"], s[column])))
+    return float(np.mean(vals)) if vals else math.nan
 
 
-def make(folder, out=None, dpi: int = 90) -> tuple[Path, Path, str]:
-    """Figure and table of one sweep folder; returns (png, md, markdown text)."""
+def _maps(fig, sw: Sweep, groups: dict, which, times, field, label, vmin=None, vmax=None, seed=1.0):
+    """A grid of maps of one field: rows the settings in ``which`` (first key of ``groups``), columns the times."""
+    keys = [k for k in groups if k[0] in which]
+    if not keys:
+        return
+    axes = fig.subplots(len(keys), len(times), squeeze=False)
+    image = None
+    for i, k in enumerate(keys):
+        rows = [r for r in groups[k] if r.get("seed") == seed] or groups[k][:1]
+        for j, t in enumerate(times):
+            ax = axes[i, j]
+            ax.set_axis_off()
+            snap = _sweep_of(rows[0], sw).snapshot(rows[0], t)
+            if snap is None:
+                continue
+            image = ax.tripcolor(*snap["vertices"].T, snap["triangles"], facecolors=snap["fields"][field],
+                                 vmin=vmin, vmax=vmax, cmap="viridis")
+            ax.set_aspect("equal")
+            if i == 0:
+                ax.set_title(f"t = {t:g} s", fontsize=8)
+            if j == 0:
+                ax.text(-0.1, 0.5, f"E = {k[0]:g} MPa", transform=ax.transAxes, rotation=90, va="center", fontsize=8)
+    if image is not None:
+        fig.colorbar(image, ax=axes, shrink=0.6, label=f"{label} (seed {seed:g})")
+
+
+# ------------------------------------------------------------------ Fig. 3A
+def fig3A(sw: Sweep, out: Path, others):
+    weak = others.get("paper-fig3B")
+    rows = _combine(sw, weak, lambda s, r: True, keys=("viscosity.eta0", "parameters.young_modulus"))
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["viscosity.eta0"], r["parameters.young_modulus"])].append(r)
+    etas = sorted({k[0] for k in groups})
+    moduli = sorted({k[1] for k in groups})
+    body = []
+    for eta in etas:
+        for E in moduli:
+            g = groups.get((eta, E), [])
+            m, h = _ci(g, "max_phi_after_creep")
+            body.append([_eta_label(eta), _e_label(E), len(g),
+                         f"{m - 1:.3f}" + (f" ± {h:.3f}" if math.isfinite(h) else ""),
+                         _stat(g, "max_thickening", "{:.3f}"), _stat(g, "max_phi_after_creep_time", "{:.0f}"),
+                         _contrast_cell(g)])
+    table = _markdown(["viscosity", "E [MPa]", "seeds", "max φ − 1", "max φ/φ_rest − 1", "t(max φ) [s]",
+                       CONTRAST_HEADER], body)
+    fig, ax = plt.subplots(1, 1, figsize=(7, 4), layout="constrained")
+    width = 0.8 / max(len(etas), 1)
+    for i, eta in enumerate(etas):
+        g = [groups.get((eta, E), []) for E in moduli]
+        x = np.arange(len(moduli)) + (i - (len(etas) - 1) / 2) * width
+        st = [_ci(rows, "max_phi_after_creep") for rows in g]
+        ax.bar(x, [s[0] for s in st], width, yerr=[s[1] if math.isfinite(s[1]) else 0 for s in st], capsize=3,
+               label=_eta_label(eta))
+    ax.axhspan(1.2, 1.5, color="k", alpha=0.08, label="paper: φ − 1 of 20–50 %")
+    ax.set_xticks(np.arange(len(moduli)), [f"{E:g}" for E in moduli])
+    ax.set(xlabel="E [MPa]", ylabel="max φ (after the initial creep)", title="3A: thickness stretch", ylim=(1.0, None))
+    ax.legend(fontsize=7)
+    claims = []
+    means = {k: _mean(g, "max_phi_after_creep") - 1 for k, g in groups.items()}
+    vals = [v for v in means.values() if math.isfinite(v)]
+    claims.append(("φ − 1 about 20–50 % (0.17–0.53 at every E and η)",
+                   all(0.17 <= v <= 0.53 for v in vals) if vals else None,
+                   f"from {min(vals):.3f} to {max(vals):.3f}" if vals else "no runs"))
+    for eta in etas:
+        seq = [means.get((eta, E), math.nan) for E in moduli]
+        claims.append((f"max φ grows with E at {_eta_label(eta)}", _monotone(seq),
+                       ", ".join(f"{E:g} MPa: {1 + v:.3f}" for E, v in zip(moduli, seq))))
+    worst = 0.0
+    for E in moduli:
+        v = [1 + means[(eta, E)] for eta in etas if math.isfinite(means.get((eta, E), math.nan))]
+        if len(v) > 1:
+            worst = max(worst, (max(v) - min(v)) / min(v))
+    claims.append(("weak viscosities (1e-3–1e5 Pa·s) barely matter: max φ within 2 % across η at each E",
+                   worst <= 0.02 if len(etas) > 1 else None, f"largest relative difference {worst:.4f}"))
+    return fig, table, claims
+
+
+# ------------------------------------------------------------------ Figs 3C-D
+def fig3CD(sw: Sweep, out: Path, others):
+    weak = others.get("paper-fig3B")
+    rows = _combine(sw, weak, lambda s, r: abs(s.value(r, "parameters.young_modulus") - 5.0) < 1e-9,
+                    keys=("viscosity.eta0",))
+    by_eta = defaultdict(list)
+    for r in rows:
+        by_eta[r["viscosity.eta0"]].append(r)
+    etas = sorted(by_eta)
+    body = [[_eta_label(e), len(by_eta[e]), _stat(by_eta[e], "activation_time", "{:.0f}"),
+             _stat(by_eta[e], "max_phi_after_creep", "{:.3f}"), _stat(by_eta[e], "max_phi_after_creep_time", "{:.0f}"),
+             _stat(by_eta[e], "raft_duration_longest", "{:.0f}"), f"{_at(sw, by_eta[e], 'phi_max', 3600.0):.3f}",
+             _contrast_cell(by_eta[e])] for e in etas]
+    table = _markdown(["case", "seeds", "activation [s]", "max φ", "t(max φ) [s]", "longest raft interval [s]",
+                       "max φ at 3600 s", CONTRAST_HEADER], body)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
+    t_grid = np.linspace(0, 3600, 721)
+    for e in etas:
+        g = by_eta[e]
+        axes[0].plot(t_grid, _mean_series_any(sw, g, "xi_mean", t_grid), label=_eta_label(e))
+        axes[1].plot(t_grid, _mean_series_any(sw, g, "phi_max", t_grid), label=_eta_label(e))
+    axes[0].set(xlabel="t [s]", ylabel="mean ξ", title="3C: GPCR activity")
+    axes[1].set(xlabel="t [s]", ylabel="max φ", title="3C: thickening")
+    axes[0].legend(fontsize=7)
+    x = np.arange(len(etas))
+    st = [_ci(by_eta[e], "max_phi_after_creep") for e in etas]
+    axes[2].bar(x - 0.2, [s[0] - 1 for s in st], 0.4, yerr=[s[1] if math.isfinite(s[1]) else 0 for s in st],
+                capsize=3, label="max φ − 1")
+    ax2 = axes[2].twinx()
+    du = [_ci(by_eta[e], "raft_duration_longest") for e in etas]
+    ax2.bar(x + 0.2, [s[0] for s in du], 0.4, yerr=[s[1] if math.isfinite(s[1]) else 0 for s in du], capsize=3,
+            color="C1", label="raft persistence [s]")
+    axes[2].set_xticks(x, [f"{e * MPa_s_to_Pa_s:g}" for e in etas])
+    axes[2].set(xlabel="η [Pa·s]", ylabel="max φ − 1", title="3D: thickening and raft persistence")
+    ax2.set_ylabel("longest raft interval [s]")
+    act = [_mean(by_eta[e], "activation_time") for e in etas]
+    mx = [_mean(by_eta[e], "max_phi_after_creep") for e in etas]
+    late = [_at(sw, by_eta[e], "phi_max", 3600.0) for e in etas]
+    tmax = [_mean(by_eta[e], "max_phi_after_creep_time") for e in etas]
+    claims = [
+        ("the same GPCR kinetics (activation within 5 % of the weak membrane's)",
+         all(abs(a - act[0]) <= 0.05 * act[0] for a in act), ", ".join(f"{a:.0f} s" for a in act)),
+        ("tough → weaker thickening (max φ falls with η)", _monotone(mx, increasing=False),
+         ", ".join(f"{m:.3f}" for m in mx)),
+        ("tough → slower thickening (later max φ)", _monotone(tmax), ", ".join(f"{t:.0f} s" for t in tmax)),
+        ("tough → slow relaxation after the GPCRs decay (max φ at 3600 s grows with η)", _monotone(late),
+         ", ".join(f"{v:.3f}" for v in late)),
+    ]
+    return fig, table, claims
+
+
+def _mean_series_any(sw, rows, column, t_grid):
+    curves = []
+    for r in rows:
+        s = _sweep_of(r, sw).series(r)
+        curves.append(np.interp(t_grid, s["t"], s[column], left=np.nan, right=np.nan))
+    return np.nanmean(np.array(curves), axis=0) if curves else np.full(t_grid.shape, np.nan)
+
+
+# ------------------------------------------------------------------ Fig. 5B
+def fig5B(sw: Sweep, out: Path, others):
+    tau0_runs = others.get("paper-fig6")
+    p_base = fr.load_scene(BASE).parameters.outer_pressure
+    rows = _combine(sw, tau0_runs, lambda s, r: abs(s.value(r, "parameters.outer_pressure") - p_base) < 1e-9,
+                    keys=("viscosity.tau",))
+    by_tau = defaultdict(list)
+    for r in rows:
+        by_tau[r["viscosity.tau"]].append(r)
+    taus = sorted(by_tau)
+    body = [[f"{t:g} ({t / TAU0:.2f} τ0)", len(by_tau[t]), _stat(by_tau[t], "activation_time", "{:.0f}"),
+             _stat(by_tau[t], "raft_viscosity_ratio_at_activation", "{:.2f}"),
+             _stat(by_tau[t], "raft_viscosity_ratio_resolved", "{:.2f}"),
+             _stat(by_tau[t], "raft_viscosity_ratio_resolved_time", "{:.0f}"),
+             _stat(by_tau[t], "max_phi_after_creep", "{:.3f}"), _contrast_cell(by_tau[t])] for t in taus]
+    table = _markdown(["τ", "seeds", "activation [s]", "η̄_raft/η0 at activation", "peak η̄_raft/η0 (φ_Lo ≥ 0.01)",
+                       "its time [s]", "max φ", CONTRAST_HEADER], body)
+    at = [_mean(by_tau[t], "raft_viscosity_ratio_at_activation") for t in taus]
+    # η is linear in τ at a fixed strain: η̄/η0 = K̄ + τ S; a line through the points tests it
+    slope, icpt = np.polyfit(taus, at, 1) if len(taus) > 1 else (math.nan, math.nan)
+    table += (f"\n\nLine through the activation-time ratios: η̄_raft/η0 = {icpt:.3f} + {slope:.4f} τ "
+              f"(S = {slope:.4f}: 4× needs τ = {(4 - icpt) / slope:.1f}, 10× needs τ = {(10 - icpt) / slope:.1f}).")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+    t_grid = np.linspace(0, 1800, 361)
+    for t in taus:
+        g = by_tau[t]
+        curve = _mean_series_any(sw, g, "raft_viscosity_ratio", t_grid)
+        lo = _mean_series_any(sw, g, "phi_Lo", t_grid)
+        axes[0].plot(t_grid, np.where(lo >= 0.01, curve, np.nan), label=f"τ = {t:g}")
+    act_t = np.nanmean([_mean(by_tau[t], "activation_time") for t in taus])
+    axes[0].axvline(act_t, color="k", ls=":", lw=1, label="activation")
+    for y in (4, 10):
+        axes[0].axhline(y, color="k", ls="--", lw=0.7)
+    axes[0].set(xlabel="t [s]", ylabel="η̄_raft/η0 (where φ_Lo ≥ 0.01)", title="5B: raft viscosity over time")
+    axes[0].legend(fontsize=7)
+    st = [_ci(by_tau[t], "raft_viscosity_ratio_at_activation") for t in taus]
+    axes[1].errorbar(taus, [s[0] for s in st], yerr=[s[1] if math.isfinite(s[1]) else 0 for s in st], fmt="o",
+                     capsize=3, label="at the activation time")
+    if math.isfinite(slope):
+        tt = np.linspace(0, max(taus) * 1.1, 50)
+        axes[1].plot(tt, icpt + slope * tt, "k:", lw=1, label="line K̄ + τ S")
+    axes[1].axhspan(4, 10, color="k", alpha=0.08, label="paper: 4× → 10×")
+    axes[1].set(xlabel="τ", ylabel="η̄_raft/η0 at activation", title="5B: at the moment of maximum activity")
+    axes[1].legend(fontsize=7)
+    claims = [
+        ("≈ 4× at the smallest τ (3–5)", 3 <= at[0] <= 5 if math.isfinite(at[0]) else None, f"{at[0]:.2f} at τ = {taus[0]:g}"),
+        ("≈ 10× at the largest τ (8–12)", 8 <= at[-1] <= 12 if math.isfinite(at[-1]) else None,
+         f"{at[-1]:.2f} at τ = {taus[-1]:g}"),
+        ("grows with τ", _monotone(at), ", ".join(f"{a:.2f}" for a in at)),
+        ("rafts more viscous than the matrix at activation (η̄_raft/η̄_Ld > 1 at every τ)",
+         all(_mean(by_tau[t], "raft_matrix_viscosity_ratio_at_activation") > 1 for t in taus),
+         ", ".join(f"{_mean(by_tau[t], 'raft_matrix_viscosity_ratio_at_activation'):.2f}" for t in taus)),
+    ]
+    return fig, table, claims
+
+
+# ------------------------------------------------------------------ Fig. 6
+def fig6(sw: Sweep, out: Path, others):
+    by_p = sw.groups("parameters.outer_pressure")
+    ps = [k[0] for k in by_p]
+    groups = list(by_p.values())
+    body = [[f"{p:g}", len(g), _stat(g, "raft_viscosity_ratio_at_activation", "{:.2f}"),
+             _stat(g, "raft_viscosity_ratio_resolved", "{:.2f}"), _stat(g, "max_phi_after_creep", "{:.3f}"),
+             _stat(g, "max_thickening", "{:.3f}"), _stat(g, "peak_phi_Lo", "{:.3f}"), _contrast_cell(g)]
+            for p, g in zip(ps, groups)]
+    table = _markdown(["p_o [MPa]", "seeds", "η̄_raft/η0 at activation", "peak η̄_raft/η0 (φ_Lo ≥ 0.01)", "max φ",
+                       "max φ/φ_rest − 1", "peak φ_Lo", CONTRAST_HEADER], body)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), layout="constrained")
+    for ax, key, label in zip(axes, ("raft_viscosity_ratio_at_activation", "max_phi_after_creep", "peak_phi_Lo"),
+                              ("η̄_raft/η0 at activation", "max φ", "peak φ_Lo")):
+        st = [_ci(g, key) for g in groups]
+        ax.errorbar(ps, [s[0] for s in st], yerr=[s[1] if math.isfinite(s[1]) else 0 for s in st], fmt="o-",
+                    capsize=3)
+        ax.set(xlabel="p_o [MPa]", ylabel=label)
+    axes[0].set_title("6: raft viscosity")
+    axes[1].set_title("6: thickening")
+    axes[2].set_title("6: ordered fraction")
+    claims = []
+    for key, label in (("raft_viscosity_ratio_at_activation", "η̄_raft/η0 at activation"),
+                       ("max_phi_after_creep", "max φ"), ("peak_phi_Lo", "peak φ_Lo")):
+        seq = [_mean(g, key) for g in groups]
+        claims.append((f"{label} falls as p_o grows", _monotone(seq, increasing=False),
+                       ", ".join(f"{v:.3g}" for v in seq)))
+    return fig, table, claims
+
+
+# ------------------------------------------------------------------ Fig. 7
+def disordered_viscosity_ratio(scene) -> float:
+    """η/η0 of the disordered state: the homogeneous rest membrane under the scene's p_o (no rafts)."""
+    rest_phi, _ = rest_phi_and_creep_time(scene)
+    J0 = 1.0 / rest_phi
+    law = fr.make_law(scene.viscosity)
+    return float(law.value(2 * J0 + J0 ** -2)) / law.reference
+
+
+def fig7(sw: Sweep, out: Path, others):
+    rows = []
+    for r in sw.rows:
+        rest = disordered_viscosity_ratio(sw.scene(r))
+        r = dict(r, **{"ligand.amount_ratio": sw.value(r, "ligand.amount_ratio")})
+        rows.append(dict(r, phi_Ld=1 - r["peak_phi_Lo"], ratio_vs_disordered=r["membrane_viscosity_ratio_at_peak_phi_Lo"]
+                         / rest, rest_ratio=rest))
+    rows.sort(key=lambda r: r["phi_Ld"])
+    body = [[r.get("case", ""), f"{r['ligand.amount_ratio']:g}", f"{r['seed']:g}", f"{r['phi_Ld']:.2f}",
+             f"{r['ratio_vs_disordered']:.2f}", f"{r['raft_viscosity_ratio_resolved']:.2f}",
+             f"{r['raft_matrix_viscosity_ratio_resolved']:.2f}"] for r in rows]
+    table = _markdown(["pattern", "Q_L/Q", "seed", "φ_Ld = 1 − peak φ_Lo", "⟨η⟩/η_Ld at peak φ_Lo",
+                       "peak η̄_raft/η0", "peak η̄_raft/η̄_Ld"], body)
+    table += ("\n\n⟨η⟩/η_Ld: the membrane's mean viscosity at the peak of φ_Lo over that of the disordered state "
+              "(the homogeneous rest membrane under p_o, η/η0 = "
+              f"{rows[0]['rest_ratio']:.3f})." if rows else "")
+    fig = plt.figure(figsize=(13, 4.2), layout="constrained")
+    left, right = fig.subfigures(1, 2, width_ratios=[1, 1.4])
+    ax = left.subplots()
+    for case in sorted({r.get("case", "") for r in rows}):
+        sel = [r for r in rows if r.get("case", "") == case]
+        ax.plot([r["phi_Ld"] for r in sel], [r["ratio_vs_disordered"] for r in sel], "o", label=case)
+    ax.axhline(2.1, color="k", ls="--", lw=0.8, label="Wu et al.: up to 2.1×")
+    ax.axhline(2.0, color="k", ls=":", lw=0.8, label="paper: ≈ 2×")
+    ax.axvspan(0.5, 1.0, color="k", alpha=0.06, label="paper's range 0.5 ≤ φ_Ld < 1")
+    ax.set(xlabel="φ_Ld", ylabel="⟨η⟩ / η_Ld", title="7: viscosity against the disordered state", xlim=(0, 1.02))
+    ax.legend(fontsize=7)
+    if rows:
+        most = rows[0]                    # the most ordered run: its maps of φ_Ld and η
+        snap = _nearest_snapshot(sw, most, most["peak_phi_Lo_time"])
+        if snap is not None:
+            axes = right.subplots(1, 2)
+            f = raft_selector(snap["fields"]["phi"])
+            for a, values, label in ((axes[0], 1 - f / 2, "local φ_Ld = 1 − f/2"),
+                                     (axes[1], snap["fields"]["eta"] * MPa_s_to_Pa_s, "η [Pa·s]")):
+                im = a.tripcolor(*snap["vertices"].T, snap["triangles"], facecolors=values, cmap="viridis")
+                a.set_aspect("equal")
+                a.set_axis_off()
+                a.set_title(f"{label}, t = {snap['t']:g} s", fontsize=8)
+                right.colorbar(im, ax=a, shrink=0.7)
+    inside = [r for r in rows if 0.5 <= r["phi_Ld"] < 1.0]
+    most_ordered = rows[0]["ratio_vs_disordered"] if rows else math.nan
+    claims = [
+        ("the runs span 0.5 ≤ φ_Ld < 1", bool(inside) and min(r["phi_Ld"] for r in rows) <= 0.55 and
+         max(r["phi_Ld"] for r in rows) >= 0.9, f"φ_Ld from {min(r['phi_Ld'] for r in rows):.2f} to "
+         f"{max(r['phi_Ld'] for r in rows):.2f}" if rows else "no runs"),
+        ("the ratio rises about two-fold from mostly disordered to mostly ordered (1.6–2.5 at the smallest φ_Ld)",
+         1.6 <= most_ordered <= 2.5 if math.isfinite(most_ordered) else None,
+         f"{most_ordered:.2f} at φ_Ld = {rows[0]['phi_Ld']:.2f}" if rows else "no runs"),
+        ("the ratio grows as φ_Ld falls (Spearman ρ < −0.8)", _spearman_negative(rows), ""),
+        ("rafts more viscous than the matrix (peak η̄_raft/η̄_Ld > 1 in every run with rafts)",
+         all(r["raft_matrix_viscosity_ratio_resolved"] > 1 for r in rows if math.isfinite(r["raft_matrix_viscosity_ratio_resolved"])),
+         ", ".join(f"{r['raft_matrix_viscosity_ratio_resolved']:.2f}" for r in rows[:3]) + " … (most ordered first)"),
+    ]
+    return fig, table, claims
+
+
+def _spearman_negative(rows):
+    if len(rows) < 3:
+        return None
+    from scipy.stats import spearmanr
+    rho = spearmanr([r["phi_Ld"] for r in rows], [r["ratio_vs_disordered"] for r in rows]).statistic
+    return bool(rho < -0.8)
+
+
+def _nearest_snapshot(sw, row, t):
+    best, dist = None, math.inf
+    for path in sorted((sw.folder / row["folder"] / "snapshots").glob("t*.npz")):
+        s = fr.read_snapshot(path)
+        if abs(s["t"] - t) < dist:
+            best, dist = s, abs(s["t"] - t)
+    return best
+
+
+# ------------------------------------------------------------------ Figs 1 and 5A from the model core
+def fig1(out: Path, dpi: int = 90):
+    """The double well of GPCR tilted by the coupling: f(n) − w (φ − 1)(n − n0) for a few φ (base.toml, E = 5 MPa)."""
+    scene = fr.load_scene(BASE)
+    P = scene.parameters
+    w, n0 = P.couplings[0], scene.initial.xi
+    n = np.linspace(-0.25, 1.25, 601)
+    fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
+    rows = []
+    for phi in (0.8, 0.9, 1.0, 1.1, 1.2, 1.3):
+        g = double_well_energy(n, P.epsilon) - w * (phi - 1.0) * (n - n0)
+        ax.plot(n, g, label=f"φ = {phi:g}")
+        lo, hi = n < 0.5, n >= 0.5
+        rows.append((phi, n[lo][np.argmin(g[lo])], g[lo].min(), n[hi][np.argmin(g[hi])], g[hi].min()))
+    ax.set(xlabel="n (GPCR fraction ξ)", ylabel="f(n) − w_ξ (φ − 1)(n − n⁰) [MPa]",
+           title=f"1: the double well tilted by the coupling (w_ξ = {w:.3g} MPa at E = {P.young_modulus:g} MPa)")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.legend(fontsize=7)
+    png = out / "paper-fig1.png"
+    fig.savefig(png, dpi=dpi)
+    plt.close(fig)
+    table = _markdown(["φ", "inactive minimum n", "its energy", "active minimum n", "its energy"],
+                      [[f"{p:g}", f"{a:.3f}", f"{b:.4f}", f"{c:.3f}", f"{d:.4f}"] for p, a, b, c, d in rows])
+    thick = [r for r in rows if r[0] > 1]
+    thin = [r for r in rows if r[0] < 1]
+    claims = [("thickening (φ > 1) makes the active state the lower minimum", all(r[4] < r[2] for r in thick), ""),
+              ("thinning (φ < 1) makes the inactive state the lower minimum", all(r[2] < r[4] for r in thin), "")]
+    return png, "### Fig. 1: the tilted double well\n\n" + table + "\n\n" + _verdicts(claims) + "\n"
+
+
+def fig5A(out: Path, dpi: int = 90):
+    """The strain-sensitive law on a homogeneous state: η/η0 = K_r [1 + τ (2 J0 + J0⁻² − 3)] against the areal
+    stretch J0 for the τ of Fig. 5B (its study file and τ0; K_r = 1 as in base.toml)."""
+    from fipy_rafts.study import load_study
+    J = np.linspace(0.6, 1.3, 281)
+    trC3 = 2 * J + J ** -2 - 3
+    taus = sorted({r.scene.viscosity.tau for r in load_study(HERE / "fig5B-raft-viscosity.toml").runs} | {TAU0})
+    fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
+    for tau in taus:
+        ax.plot(J, 1 + tau * trC3, label=f"τ = {tau:g}")
+    ax.set(xlabel="J0 = A/A_ref (areal stretch)", ylabel="η/η0", yscale="log",
+           title="5A: the strain-sensitive law on a homogeneous state")
+    ax.axvline(1.0, color="k", lw=0.5)
+    ax.legend(fontsize=7)
+    png = out / "paper-fig5A.png"
+    fig.savefig(png, dpi=dpi)
+    plt.close(fig)
+    rows = []
+    for tau in taus:
+        for ratio in (4.0, 10.0):
+            from scipy.optimize import brentq
+            j = brentq(lambda x: 1 + tau * (2 * x + x ** -2 - 3) - ratio, 0.3, 1.0)
+            rows.append([f"{tau:g}", f"{ratio:g}", f"{j:.3f}", f"{1 / j:.3f}"])
+    text = ("### Fig. 5A: the strain-sensitive law\n\n" + _markdown(["τ", "η/η0", "J0 (thick side)", "φ = 1/J0"], rows)
+            + "\n\nThe paper fits τ0 = 17.35 to the viscosity against area per lipid of Kelley et al. (2020), reading "
+            "the area per lipid as J0 on a homogeneous state; the data points are not in the paper, so the fit "
+            "cannot be redone here: τ0 is taken as stated.\n")
+    return png, text
+
+
+STUDIES = {"paper-fig3B": fig3B, "paper-fig3A": fig3A, "paper-fig3CD": fig3CD, "paper-fig5B": fig5B,
+           "paper-fig6": fig6, "paper-fig7": fig7}
+TITLES = {"paper-fig3B": "Figs 3B and 4: activation, raft duration and ξ maps against E (Newtonian, 100 Pa·s)",
+          "paper-fig3A": "Fig. 3A: thickness stretch against E at constant viscosities",
+          "paper-fig3CD": "Figs 3C–D: weak against tough membranes (Newtonian)",
+          "paper-fig5B": "Fig. 5B: raft viscosity with the strain-sensitive law, three τ",
+          "paper-fig6": "Fig. 6: outer pressure (strain-sensitive, τ0)",
+          "paper-fig7": "Fig. 7: viscosity against the disordered fraction (p_o = 0.8 MPa, τ0)"}
+
+
+def make(folder, out=None, dpi: int = 90, others=None) -> tuple[Path, Path, str]:
+    """Figure and table of one sweep folder (``others``: the other studies' sweeps by name); returns
+    (png, md, markdown text)."""
     sw = Sweep(folder)
     if sw.name not in STUDIES:
         raise SystemExit(f"{folder}: study {sw.name!r} is not a paper study ({', '.join(STUDIES)})")
     out = Path(out) if out is not None else sw.folder
     out.mkdir(parents=True, exist_ok=True)
-    fig, table, claims = STUDIES[sw.name](sw, out)
+    fig, table, claims = STUDIES[sw.name](sw, out, others or {})
     png = out / f"{sw.name}.png"
     fig.savefig(png, dpi=dpi)
     plt.close(fig)
@@ -411,11 +670,23 @@ def make(folder, out=None, dpi: int = 90) -> tuple[Path, Path, str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("folders", nargs="+", help="sweep output folders (results/paper-A, ...)")
+    ap.add_argument("folders", nargs="*", help="sweep output folders (results/paper-fig3B, ...)")
+    ap.add_argument("--model", action="store_true", help="also draw Figs 1 and 5A from the model core")
     ap.add_argument("--out", help="folder of the figures and tables (default: each sweep folder)")
     args = ap.parse_args(argv)
-    for folder in args.folders:
-        png, md, text = make(folder, args.out)
+    if not args.folders and not args.model:
+        ap.error("give sweep folders or --model")
+    if args.model:
+        out = Path(args.out or FIGURES)
+        out.mkdir(parents=True, exist_ok=True)
+        for png, text in (fig1(out), fig5A(out)):
+            (out / (png.stem + ".md")).write_text(text)
+            print(text)
+            print(f"-> {png}\n")
+    sweeps = {Sweep(f).name: f for f in args.folders}
+    others = {name: Sweep(f) for name, f in sweeps.items()}
+    for name, folder in sweeps.items():
+        png, md, text = make(folder, args.out, others=others)
         print(text)
         print(f"-> {png}, {md}\n")
     return 0

@@ -4,8 +4,8 @@ dask-jobqueue is not a dependency of fipy_rafts: install it next to the package 
 (``pip install dask-jobqueue``). This script submits Slurm jobs, each running one dask worker process with one
 thread (every run is single-threaded), waits for the workers, runs the sweep on them and releases the jobs:
 
-    python runs/studies/slurm_sweep.py runs/paper/B-activation-lifespan-vs-E.toml --jobs 12 \\
-        --queue normal --walltime 02:00:00 --output results/paper-B
+    python runs/studies/slurm_sweep.py runs/paper/fig3B-activation-vs-E.toml --jobs 12 \\
+        --queue normal --walltime 02:00:00 --output results/paper-fig3B
 
 Equivalent by hand, with a scheduler that outlives the sweep (e.g. to resume it later from another shell):
 
@@ -15,7 +15,7 @@ Equivalent by hand, with a scheduler that outlives the sweep (e.g. to resume it 
     #                          job_script_prologue=["export OMP_NUM_THREADS=1 MPLBACKEND=Agg"])
     #   cluster.scale(jobs=12); print(cluster.scheduler_address)
     # then, from any shell that reaches the scheduler:
-    #   fipy-rafts sweep runs/paper/B-activation-lifespan-vs-E.toml --scheduler tcp://HOST:PORT
+    #   fipy-rafts sweep runs/paper/fig3B-activation-vs-E.toml --scheduler tcp://HOST:PORT
 
 The run folders must be on a file system that the compute nodes and the login node share.
 """
