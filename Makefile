@@ -2,7 +2,7 @@
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
-SCENE ?= reference
+SCENE ?= rafts
 
 .PHONY: run test test-slow setup clean
 

@@ -5,6 +5,7 @@
   finite-volume cell value) and a colour bar with units.
 - :func:`plot_timeseries`: the observables of ``timeseries.csv`` against time.
 - :func:`plot_mesh_quality`: the triangulation and its angle histogram.
+- :func:`animate_snapshots`: an animated GIF of fields over a run's snapshots.
 - :func:`plot_study`: summary observables of a study against a varied key,
   one line per value of the other keys (mean over seeds, seeds as dots).
 
@@ -23,7 +24,7 @@ import numpy as np
 from .output import atomic_path, read_timeseries
 from .study import key_unit
 
-__all__ = ["plot_fields", "plot_timeseries", "plot_mesh_quality", "plot_study", "FIELD_LABELS"]
+__all__ = ["plot_fields", "plot_timeseries", "plot_mesh_quality", "plot_study", "animate_snapshots", "FIELD_LABELS"]
 
 #: name -> (label, display unit, factor from internal to display unit, colormap)
 FIELD_LABELS = {
@@ -268,3 +269,46 @@ def plot_study(rows, spec, path, title: str = "", dpi: int = 110):
         fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def animate_snapshots(paths, out_path, fields=("xi", "phi", "eta"), title: str = "", fps: float = 4.0,
+                      dpi: int = 80):
+    """An animated GIF of cell fields over snapshot files (npz, :func:`fipy_rafts.output.read_snapshot`).
+
+    One frame per snapshot, the fields side by side with one colour scale each, fixed over the frames
+    (the range of all snapshots), so a growing raft shows as a changing colour.  Pillow (a matplotlib
+    dependency) writes the GIF; written atomically.
+    """
+    import matplotlib.tri as mtri
+    from matplotlib.animation import PillowWriter
+
+    from .output import read_snapshot
+
+    snaps = [read_snapshot(p) for p in paths]
+    if not snaps:
+        raise ValueError("animate_snapshots: no snapshots")
+    fields = [f for f in fields if f in snaps[0]["fields"]]
+    first = snaps[0]
+    tri = mtri.Triangulation(first["vertices"][:, 0], first["vertices"][:, 1], first["triangles"])
+    fig = _figure(figsize=(4.0 * len(fields), 3.6), dpi=dpi)
+    axes = fig.subplots(1, len(fields), squeeze=False)[0]
+    images = []
+    for ax, name in zip(axes, fields):
+        label, unit, factor, cmap = FIELD_LABELS.get(name, (name, "", 1.0, "viridis"))
+        values = [factor * np.asarray(s["fields"][name], dtype=float) for s in snaps]
+        lo, hi = min(float(v.min()) for v in values), max(float(v.max()) for v in values)
+        im = ax.tripcolor(tri, facecolors=values[0], cmap=cmap, vmin=lo, vmax=hi if hi > lo else lo + 1e-12)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        fig.colorbar(im, ax=ax, shrink=0.8, label=f"{label} [{unit}]" if unit else label)
+        images.append((im, values))
+    heading = fig.suptitle("")
+    writer = PillowWriter(fps=fps)
+    with atomic_path(out_path) as tmp:          # the temporary file keeps .gif: Pillow picks the format by it
+        with writer.saving(fig, str(tmp), dpi):
+            for k, snap in enumerate(snaps):
+                for im, values in images:
+                    im.set_array(values[k])
+                heading.set_text(f"{title}  t = {snap['t']:g} s".strip())
+                writer.grab_frame()
+    return out_path

@@ -265,6 +265,10 @@ class OutputConfig:
     """[output]: what is written where."""
     directory: str = _f("results", "str", "parent folder; the run writes <directory>/<scene.name>")
     snapshot_times: tuple = _f((), "list:time", "times of field snapshots (npz, VTU, PNG)")
+    snapshot_interval: float = _f(0.0, "time", "also a snapshot every this much simulated time (0: none); "
+                                  "the frames of the animation", _nonneg)
+    animation: bool = _f(True, "bool", "write figures/animation.gif of xi, phi and eta over the snapshots "
+                         "(with figures, from 3 snapshots on)")
     figures: bool = _f(True, "bool", "write PNG figures")
     vtu: bool = _f(True, "bool", "write VTU snapshots (meshio)")
     checkpoint_interval: float = _f(600.0, "time", "simulated time between checkpoints", _positive)

@@ -22,7 +22,8 @@ from .mesh import build_mesh
 from .observables import (TIME_SERIES_COLUMNS, StructureFactor, TimeSeriesSummary, cell_adjacency, free_energy,
                           pattern_observables, state_observables)
 from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesWriter,
-                     read_checkpoint, read_snapshot, read_timeseries, write_checkpoint, write_snapshot)
+                     read_checkpoint, read_snapshot, read_timeseries, write_checkpoint, write_collection,
+                     write_snapshot)
 from .species import SpeciesSolver, initial_cell_xi
 from .stability import GrowthRateLimit, check_rest_state, rest_phi_and_creep_time
 from .stepper import StaggeredStepper, StepController, StepStop
@@ -36,7 +37,8 @@ __all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS", "RESTART_MAY
 #: extra time-series columns of spatial runs (solver statistics)
 STEP_COLUMNS = ("sweeps", "mechanics_iterations", "rejected", "error_estimate", "wall_time")
 #: scene keys that may change between a run and its restart
-RESTART_MAY_CHANGE = ("time.end", "output.snapshot_times", "output.figures", "output.vtu",
+RESTART_MAY_CHANGE = ("time.end", "output.snapshot_times", "output.snapshot_interval", "output.animation",
+                      "output.figures", "output.vtu",
                       "output.checkpoint_interval", "output.checkpoint_wall_interval", "output.log_interval",
                       "output.directory")
 #: metadata every checkpoint carries (besides the state arrays)
@@ -45,6 +47,16 @@ CHECKPOINT_METADATA = ("t", "dt_prev", "sweeps_total", "next_snapshot", "next_ch
 
 class RunStopped(RuntimeError):
     """The run stopped early; the message is the diagnosis, the last good state is saved."""
+
+
+def snapshot_times(scene) -> list[float]:
+    """The run's snapshot times, sorted: ``output.snapshot_times``, every ``output.snapshot_interval``
+    (if > 0) and ``time.end``."""
+    end, step = scene.time.end, scene.output.snapshot_interval
+    times = set(scene.output.snapshot_times) | {end}
+    if step > 0:
+        times |= {k * step for k in range(1, int(math.floor(end / step * (1 + 1e-12))) + 1)}
+    return sorted(t for t in times if t <= end)
 
 
 def series_summary(series, scene) -> dict:
@@ -189,7 +201,7 @@ class Simulation:
                                          species_range=(sc.solver.species_min, sc.solver.species_max))
         log.info("time scheme %s, tolerance %g (%s norm)", T.scheme, T.tolerance, T.error_norm)
         self.dt_prev = None
-        self.snapshot_times = sorted(set(T_ for T_ in sc.output.snapshot_times) | {T.end})
+        self.snapshot_times = snapshot_times(sc)
         self.next_snapshot = 0
         self.checkpoints = CheckpointSchedule(sc.output.checkpoint_interval, sc.output.checkpoint_wall_interval,
                                               next_time=0.0)
@@ -434,6 +446,8 @@ class Simulation:
             return
         stem = self.run.snapshot_stem(self.t)
         write_snapshot(stem, self.mesh, self.t, f, vtu=self.scene.output.vtu)
+        if self.scene.output.vtu:
+            write_collection(self.run.snapshots_dir)
         if self.scene.output.figures:
             from .plots import plot_fields
             plot_fields(self.mesh, {"xi": f["xi"], "phi": f["phi"], "eta": f["eta"]},
@@ -467,9 +481,12 @@ class Simulation:
             for t, values in sorted(self.patterns.items()):
                 summary.update({f"{k}@{t:g}s": v for k, v in values.items()})
             if self.scene.output.figures:
-                from .plots import plot_timeseries
+                from .plots import animate_snapshots, plot_timeseries
                 plot_timeseries(self.run.timeseries_path, self.run.figures_dir / "timeseries.png",
                                 title=self.scene.scene.name)
+                frames = sorted(self.run.snapshots_dir.glob("t*.npz"))
+                if self.scene.output.animation and len(frames) >= 3:
+                    animate_snapshots(frames, self.run.figures_dir / "animation.gif", title=self.scene.scene.name)
             self.run.finish(wall, "completed", "", summary=summary)
         return summary
 

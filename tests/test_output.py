@@ -285,3 +285,39 @@ def test_plots_write_nonblank_pngs(tmp_path, mesh):
         plot_fields(mesh, {"xi": np.zeros(3)}, tmp_path / "bad.png")
     assert not (tmp_path / "bad.png").exists() and leftovers(tmp_path) == []
     assert os.listdir(tmp_path)
+
+
+def test_collection_lists_every_vtu_snapshot_with_its_time(tmp_path):
+    """fields.pvd: one DataSet per t*.vtu, sorted by time, times read from the names (also those of an
+    earlier session: the folder is listed, not the session's own snapshots)."""
+    import xml.etree.ElementTree as ET
+
+    from fipy_rafts.output import write_collection
+    for t in (600.0, 30.5, 1800.0):
+        (tmp_path / f"t{t:012.3f}s.vtu").write_text("")
+    (tmp_path / "t00000001.000s.npz").write_text("")            # not a VTU: not listed
+    root = ET.parse(write_collection(tmp_path)).getroot()
+    sets = root.find("Collection").findall("DataSet")
+    assert [float(d.get("timestep")) for d in sets] == [30.5, 600.0, 1800.0]
+    assert [d.get("file") for d in sets] == ["t00000030.500s.vtu", "t00000600.000s.vtu", "t00001800.000s.vtu"]
+
+
+def test_snapshot_interval_adds_frames_and_the_run_animates_them(tmp_path):
+    """output.snapshot_interval = 10 s on a 25 s run: snapshots at 10, 20 and the end, a fields.pvd of
+    the three and figures/animation.gif with three frames."""
+    from pathlib import Path
+
+    from PIL import Image
+
+    import fipy_rafts as fr
+    from fipy_rafts.simulation import snapshot_times
+    scene = fr.load_scene(Path(__file__).resolve().parents[1] / "runs" / "demo.toml",
+                          overrides=["mesh.cell_size=1.5", 'time.end="25 s"', "output.snapshot_times=[]",
+                                     'output.snapshot_interval="10 s"'])
+    assert snapshot_times(scene) == [10.0, 20.0, 25.0]
+    assert snapshot_times(scene.replace(output={"snapshot_interval": 12.5})) == [12.5, 25.0]
+    fr.run_scene(scene, tmp_path / "run")
+    snaps = tmp_path / "run" / "snapshots"
+    assert (snaps / "fields.pvd").read_text().count("<DataSet") == 3
+    with Image.open(tmp_path / "run" / "figures" / "animation.gif") as gif:
+        assert gif.n_frames == 3

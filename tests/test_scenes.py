@@ -18,7 +18,19 @@ STEPS = 2
 
 
 def test_the_scenes_are_there():
-    assert {"agreement", "demo", "literal", "reference", "well-mixed"} <= set(SCENES)
+    assert {"agreement", "demo", "literal", "rafts", "reference", "well-mixed"} <= set(SCENES)
+
+
+def test_default_scene_is_the_calibrated_paper_scene_at_tau0():
+    """runs/rafts.toml (`make run`) is runs/paper/base.toml with the strain-sensitive law at tau0 and its own
+    name and outputs: the calibration's closures, not a copy that drifts."""
+    rafts, base = load_scene(RUNS / "rafts.toml"), load_scene(RUNS / "paper" / "base.toml")
+    a, b = rafts.to_dict(units=False), base.to_dict(units=False)
+    changed = {(s, k) for s in a for k in a[s] if a[s][k] != b[s][k]}
+    assert changed <= {("scene", "name"), ("scene", "description"), ("viscosity", "law"), ("output", "snapshot_times"),
+                       ("output", "snapshot_interval")}
+    assert rafts.viscosity.law == "strain-sensitive" and rafts.viscosity.tau == 17.35
+    assert rafts.output.snapshot_interval > 0 and rafts.output.animation and rafts.output.vtu
 
 
 @pytest.mark.parametrize("name", SCENES)

@@ -141,7 +141,7 @@ class RunDirectory:
     #: files a run writes at the top of its folder
     RUN_FILES = ("provenance.json", "scene.toml", "timeseries.csv", "checkpoint.npz")
     #: sub-folders a run writes, with the patterns of the files it puts there
-    RUN_FOLDERS = {"snapshots": ("t*.npz", "t*.vtu"), "figures": ("*.png",)}
+    RUN_FOLDERS = {"snapshots": ("t*.npz", "t*.vtu", "fields.pvd"), "figures": ("*.png", "animation.gif")}
 
     def __init__(self, path):
         self.path = Path(path)

@@ -11,7 +11,10 @@ from .atomic import atomic_path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["write_snapshot", "read_snapshot"]
+__all__ = ["write_snapshot", "read_snapshot", "write_collection", "COLLECTION_NAME"]
+
+#: the ParaView time series of a run's VTU snapshots, in the snapshots folder
+COLLECTION_NAME = "fields.pvd"
 
 _RESERVED = ("vertices", "triangles", "cell_areas", "t", "field_names")
 
@@ -87,3 +90,28 @@ def read_snapshot(path) -> dict:
         names = [str(x) for x in data["field_names"]]
         return {"t": float(data["t"]), "vertices": data["vertices"], "triangles": data["triangles"],
                 "cell_areas": data["cell_areas"], "fields": {k: data[f"field_{k}"] for k in names}}
+
+
+def snapshot_time(path) -> float:
+    """The time of a snapshot file from its name ``t<seconds>s.<ext>`` (see ``RunDirectory.snapshot_stem``)."""
+    name = Path(path).name
+    return float(name[1:name.index("s.")])
+
+
+def write_collection(folder) -> Path:
+    """Write ``<folder>/fields.pvd``: the VTU snapshots in ``folder`` as one ParaView time series.
+
+    The collection lists every ``t*.vtu`` of the folder (also those of earlier sessions of a restarted
+    run) with its time, sorted; ParaView opens it as one data set with a time slider.  Written
+    atomically, after each snapshot.
+    """
+    folder = Path(folder)
+    entries = sorted((snapshot_time(p), p.name) for p in folder.glob("t*.vtu"))
+    lines = ['<?xml version="1.0"?>',
+             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">', "  <Collection>"]
+    lines += [f'    <DataSet timestep="{t:.17g}" group="" part="0" file="{name}"/>' for t, name in entries]
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    path = folder / COLLECTION_NAME
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text("\n".join(lines))
+    return path
