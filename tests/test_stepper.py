@@ -1,4 +1,6 @@
 """Staggered stepper: well-mixed limit, restart, acceleration, reductions, hard cases."""
+import csv
+
 import numpy as np
 import pytest
 
@@ -80,9 +82,15 @@ def test_restart_equals_uninterrupted(tmp_path, monkeypatch):
     for name in ("field_xi", "field_zeta", "field_phi", "field_ux"):
         np.testing.assert_array_equal(a[name], b[name])
     assert resumed["steps"] == full["steps"]
-    # the time series of the resumed run equals the uninterrupted one row by row
-    assert (tmp_path / "full" / "timeseries.csv").read_text().count("\n") == \
-        (tmp_path / "cut" / "timeseries.csv").read_text().count("\n")
+    # the time series of the resumed run equals the uninterrupted one row by row, value by value (all but
+    # the wall clock)
+    rows = []
+    for folder in ("full", "cut"):
+        with open(tmp_path / folder / "timeseries.csv", newline="") as fh:
+            rows.append([{k: v for k, v in r.items() if k != "wall_time"} for r in csv.DictReader(fh)])
+    assert len(rows[0]) == len(rows[1]) > 5
+    for k, (a_row, b_row) in enumerate(zip(*rows)):
+        assert a_row == b_row, k
 
 
 def test_accelerated_sweeps_converge_to_the_same_answer():

@@ -179,6 +179,10 @@ def test_adaptive_error_decreases_with_the_tolerance_and_stays_near_it(coarse_di
         assert err <= n * tol, (tol, err, n)                   # at most the sum of the local errors
     assert errors[1] <= 10 * tolerances[1]
     assert steps[0] < steps[1] < steps[2]
+    # efficiency (regression value): the Milne factor C_c/(C_c + Π/3!) (2/11 at constant steps) makes the
+    # estimate the local error itself; 22 accepted steps at 1e-5 (measured), 34 with the raw predictor
+    # difference as the estimate (a needlessly cautious controller), so a band of ±3 catches that
+    assert 19 <= steps[2] <= 25, steps
 
 
 # ------------------------------------------------------------------ mass and energy at large steps
