@@ -38,7 +38,8 @@ import numpy as np
 
 from .baseline import MonolithicSolver
 from .mesh import build_mesh
-from .observables import TimeSeriesSummary, cell_adjacency, mean_confidence_interval, state_observables
+from .observables import TimeSeriesSummary, cell_adjacency, state_observables
+from .statistics import mean_confidence_interval
 from .output import atomic_path
 from .simulation import RunStopped, Simulation, series_summary
 from .stepper import StepStop

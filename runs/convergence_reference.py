@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fipy_rafts.observables import mean_confidence_interval  # noqa: E402
+from fipy_rafts.statistics import mean_confidence_interval  # noqa: E402
 from fipy_rafts.sweep import read_summary  # noqa: E402
 
 OBSERVABLES = ("activation_time", "max_thickening", "burst_time", "peak_phi_Lo", "raft_equivalent_duration",

@@ -428,7 +428,7 @@ def spatial_stage_round(closures: Closures, folder: Path, workers: int = 2) -> d
 
 
 def fr_mean_ci(values):
-    from fipy_rafts.observables import mean_confidence_interval
+    from fipy_rafts.statistics import mean_confidence_interval
     return mean_confidence_interval(values)
 
 

@@ -34,7 +34,8 @@ import numpy as np  # noqa: E402
 
 import fipy_rafts as fr  # noqa: E402
 from fipy_rafts.double_well import double_well_energy  # noqa: E402
-from fipy_rafts.observables import RICH_LEVEL, mean_confidence_interval, raft_selector  # noqa: E402
+from fipy_rafts.observables import raft_selector  # noqa: E402
+from fipy_rafts.statistics import mean_confidence_interval  # noqa: E402
 from fipy_rafts.stability import rest_phi_and_creep_time  # noqa: E402
 from fipy_rafts.sweep import read_summary  # noqa: E402
 

@@ -96,7 +96,7 @@ def correlation(folder: Path, row, t: float) -> float:
 
 
 def activation_study(output: Path, workers: int) -> list[list]:
-    from fipy_rafts.observables import mean_confidence_interval
+    from fipy_rafts.statistics import mean_confidence_interval
     from fipy_rafts.study import load_study
     from fipy_rafts.sweep import read_summary, run_study
 
@@ -117,7 +117,7 @@ def activation_study(output: Path, workers: int) -> list[list]:
 
 
 def duration_table(fig3B: Path) -> list[list]:
-    from fipy_rafts.observables import mean_confidence_interval
+    from fipy_rafts.statistics import mean_confidence_interval
     from fipy_rafts.sweep import read_summary
 
     rows = [r for r in read_summary(fig3B / "summary.csv") if r.get("status") == "completed"]
