@@ -305,3 +305,50 @@ def test_model_figures(figures, tmp_path):
     # 4x at tau0 needs 1 + 17.35 (2 J0 + 1/J0^2 - 3) = 4, i.e. 2 J0 + 1/J0^2 = 3.1729: J0 = 0.795
     # (2 (0.795) + 1/0.632 = 3.172)
     assert "| 17.35 | 4 | 0.795 |" in text5
+
+
+# ------------------------------------------------------------------ what the model cannot do: the bounds
+@pytest.fixture(scope="module")
+def limits():
+    return _module("limits")
+
+
+def test_raft_duration_decay_bound(limits):
+    """In a zeta = 1 domain after the ligand has passed, xi'/xi = -(delta_xi + beta_xi_zeta): halving xi
+    takes ln 2/0.0136 = 51 s at the table rates, five times the paper's ~10 s soft raft duration. The rate
+    is checked against the well-mixed ODE with zeta frozen (at 0.5: a state needs xi + zeta <= 1) and no
+    ligand."""
+    base = fr.load_scene(PAPER / "base.toml")
+    bound = limits.decay_bound(base)
+    assert bound["rate"] == pytest.approx(1.1e-3 + 1.25e-2)
+    assert bound["halving_time"] == pytest.approx(math.log(2) / 0.0136, rel=1e-12)
+    frozen = base.replace(scene={"model": "well-mixed"}, ligand={"kernel": "none", "pattern": "uniform"},
+                          initial={"xi": 0.5, "zeta": 0.5}, parameters={"include_zeta": False},
+                          time={"end": 200.0}, output={"snapshot_times": []})
+    res = fr.solve_well_mixed(frozen, np.linspace(0, 200, 201), rtol=1e-10, atol=1e-12, mechanics="quasi-static")
+    t_half = float(np.interp(0.25, res.xi[::-1], res.t[::-1]))
+    assert t_half == pytest.approx(limits.decay_bound(base, zeta=0.5)["halving_time"], rel=1e-3)
+    assert bound["halving_time"] > 3 * 10.0
+
+
+def test_raft_duration_feeding_bound(limits):
+    """On the calibrated kinetics the mean xi enters the spinodal ~250 s before its peak and rises all the
+    way: rafts that form at the burst are fed until the activation time, far longer than ~10-100 s."""
+    f = limits.feeding_bound(fr.load_scene(PAPER / "base.toml"))
+    assert f["rising"] and 150 < f["entry"] < 200 and abs(f["activation"] - 430) < 5
+    assert f["feeding"] > 200
+
+
+def test_inhibition_correlation_moves_the_activation_earlier():
+    """The mechanism of 'stiffer -> earlier activation': the mean GPCR equation carries beta <xi zeta>; where
+    MRP collects in the GPCR domains <xi zeta> = c mean(xi) mean(zeta) with c > 1, which the well-mixed ODE
+    reproduces by a stronger inhibition beta c: the peak comes earlier as c grows (the stiffer membrane
+    separates more, c larger)."""
+    base = fr.load_scene(PAPER / "base.toml").replace(scene={"model": "well-mixed"}, ligand={"pattern": "uniform"},
+                                                      time={"end": 1200.0}, output={"snapshot_times": []})
+    peaks = []
+    for c in (1.0, 2.0, 4.0):
+        s = base.replace(parameters={"inhibition_xi": c * base.parameters.inhibition_xi})
+        res = fr.solve_well_mixed(s, np.linspace(0, 1200, 1201), rtol=1e-9, atol=1e-12, mechanics="quasi-static")
+        peaks.append(float(res.t[np.argmax(res.xi)]))
+    assert peaks[0] > peaks[1] > peaks[2], peaks

@@ -46,11 +46,11 @@ VARIANTS = {
 COARSE = {"cell_size": "0.6 um", "end": "1200 s", "seeds": (1, 2, 3), "moduli": ("2 MPa", "13 MPa")}
 
 
-def decay_bound(scene) -> dict:
-    """The fastest reaction decay of xi in a domain with zeta ~ 1 once the ligand has passed: rate
-    delta_xi + beta_xi_zeta * 1 and the least time to halve xi."""
+def decay_bound(scene, zeta: float = 1.0) -> dict:
+    """The fastest reaction decay of xi in a domain with MRP fraction ``zeta`` (~1 in the cores) once the
+    ligand has passed: rate delta_xi + beta_xi_zeta zeta and the least time to halve xi."""
     P = scene.parameters
-    rate = P.decay_xi + P.inhibition_xi * 1.0
+    rate = P.decay_xi + P.inhibition_xi * zeta
     return {"rate": rate, "halving_time": math.log(2.0) / rate}
 
 
