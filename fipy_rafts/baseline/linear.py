@@ -32,7 +32,8 @@ Default (``ordering="node-mmd"``), measured fastest by ``runs/bench_baseline.py`
 Relative residuals ‖Jx + R‖/‖R‖ stay at 1e-14–1e-15.  ``ordering="superlu"`` uses
 SuperLU's own ``permc_spec`` on the unpermuted matrix instead.  Optional solvers are used
 only when asked for (or with ``method="auto"``) and when importable: ``pypardiso`` (MKL
-PARDISO) and ``umfpack`` (scikit-umfpack); neither is installed here.
+PARDISO; ``make setup`` installs it with the ``pardiso`` extra where PyPI has a wheel) and ``umfpack``
+(scikit-umfpack, not a dependency).
 
 Row/column equilibration (``equilibrate=True``) divides each row and then each column by its
 largest magnitude before factorising (off by default: with the default ordering it raised
