@@ -58,28 +58,36 @@ class WellMixedResult:
         return {k: getattr(self, k) for k in ("t", "xi", "zeta", "J0", "phi", "trC", "eta", "Kr", "alpha")}
 
 
-def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=None) -> WellMixedResult:
-    """Integrate the 0D model of ``scene`` over [0, scene.time.end].
+def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=None, law=None,
+                     J_initial: float = 1.0) -> WellMixedResult:
+    """Integrate the 0D model of ``scene`` over [0, scene.time.end] (or to the last of ``t_eval``).
 
     Parameters
     ----------
     scene : Scene
+        ``scene.model = "mechanics"`` holds the species at their initial values (the membrane alone).
     t_eval : array, optional
-        Output times (default: 1 s spacing, at most 20001 points).
+        Output times (default: 1 s spacing, at most 20001 points); the integration ends at the last.
     mechanics : {"quasi-static", "viscous", None}
         None follows ``scene.solver.mechanics`` ("auto": viscous unless the
         relaxation time η/(3G) is below 1e-9 of the time span).
+    law : ViscosityLaw, optional
+        η(tr C) instead of the scene's law.
+    J_initial : float
+        J0 at t = 0 of the viscous creep (1: u = 0).
     """
     wall = _time.perf_counter()
     P = scene.parameters
     ic = scene.initial
     G, p_o = P.shear_modulus, P.outer_pressure
-    law = make_law(scene.viscosity)
+    law = law or make_law(scene.viscosity)
     source = make_ligand(scene.ligand, P)
-    end = scene.time.end
     if t_eval is None:
+        end = scene.time.end
         t_eval = np.linspace(0.0, end, int(min(end, 20000)) + 1)
     t_eval = np.asarray(t_eval, dtype=float)
+    end = float(t_eval[-1])
+    frozen = scene.scene.model == "mechanics"
     mode = mechanics or scene.solver.mechanics
     if mode == "auto":
         relax = law.reference / (3 * G)
@@ -88,7 +96,7 @@ def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=No
     viscous = mode == "viscous"
     if viscous and law.reference <= 0:
         raise ValueError("viscous mechanics needs a positive viscosity")
-    zeta_on = P.include_zeta
+    zeta_on = P.include_zeta and not frozen
 
     def kr(xi, zeta):
         return remodelling_jacobian(xi, zeta, P.density_ratio, ic.xi, ic.zeta)
@@ -96,7 +104,7 @@ def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=No
     def rhs(t, y):
         xi, zeta = y[0], y[1]
         a = source.amplitude(t)
-        dxi = reaction_xi(xi, zeta, a, P.decay_xi, P.inhibition_xi)
+        dxi = 0.0 if frozen else reaction_xi(xi, zeta, a, P.decay_xi, P.inhibition_xi)
         dzeta = reaction_zeta(xi, zeta, P.decay_zeta, P.activation_zeta) if zeta_on else 0.0
         if not viscous:
             return [dxi, dzeta]
@@ -105,7 +113,7 @@ def solve_well_mixed(scene, t_eval=None, *, rtol=1e-10, atol=1e-13, mechanics=No
         eta = float(law.value(2 * J + J ** -2))
         return [dxi, dzeta, creep_rate(J, G, p_o, W, kr(xi, zeta), eta)]
 
-    y0 = [ic.xi, ic.zeta] + ([1.0] if viscous else [])
+    y0 = [ic.xi, ic.zeta] + ([J_initial] if viscous else [])
     # integrate piecewise between kernel breakpoints so the integrator never steps across a kink
     cuts = sorted({0.0, end, *[b for b in source.kernel.breakpoints() if 0 < b < end]})
     ts, ys = [], []
