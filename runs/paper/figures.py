@@ -428,6 +428,8 @@ def fig5B(sw: Sweep, out: Path, others):
     table = _markdown(["τ", "seeds", "activation [s]", "η̄_raft/η0 at activation", "peak η̄_raft/η0 (φ_Lo ≥ 0.01)",
                        "its time [s]", "max φ", CONTRAST_HEADER], body)
     at = [_mean(by_tau[t], "raft_viscosity_ratio_at_activation") for t in taus]
+    own = sorted({sw.value(r, "viscosity.tau") for r in sw.rows})          # the study's three τ (τ0: Fig. 6 runs)
+    at_own = [_mean(by_tau[t], "raft_viscosity_ratio_at_activation") for t in own]
     # η is linear in τ at a fixed strain: η̄/η0 = K̄ + τ S; a line through the points tests it
     slope, icpt = np.polyfit(taus, at, 1) if len(taus) > 1 else (math.nan, math.nan)
     table += (f"\n\nLine through the activation-time ratios: η̄_raft/η0 = {icpt:.3f} + {slope:.4f} τ "
@@ -455,10 +457,11 @@ def fig5B(sw: Sweep, out: Path, others):
     axes[1].set(xlabel="τ", ylabel="η̄_raft/η0 at activation", title="5B: at the moment of maximum activity")
     axes[1].legend(fontsize=7)
     claims = [
-        ("≈ 4× at the smallest τ (3–5)", 3 <= at[0] <= 5 if math.isfinite(at[0]) else None, f"{at[0]:.2f} at τ = {taus[0]:g}"),
-        ("≈ 10× at the largest τ (8–12)", 8 <= at[-1] <= 12 if math.isfinite(at[-1]) else None,
-         f"{at[-1]:.2f} at τ = {taus[-1]:g}"),
-        ("grows with τ", _monotone(at), ", ".join(f"{a:.2f}" for a in at)),
+        ("≈ 4× at the smallest of the three τ (3–5)", 3 <= at_own[0] <= 5 if math.isfinite(at_own[0]) else None,
+         f"{at_own[0]:.2f} at τ = {own[0]:g}"),
+        ("≈ 10× at the largest of the three τ (8–12)", 8 <= at_own[-1] <= 12 if math.isfinite(at_own[-1]) else None,
+         f"{at_own[-1]:.2f} at τ = {own[-1]:g}"),
+        ("grows with τ (τ0 included)", _monotone(at), ", ".join(f"{t:g}: {a:.2f}" for t, a in zip(taus, at))),
         ("rafts more viscous than the matrix at activation (η̄_raft/η̄_Ld > 1 at every τ)",
          all(_mean(by_tau[t], "raft_matrix_viscosity_ratio_at_activation") > 1 for t in taus),
          ", ".join(f"{_mean(by_tau[t], 'raft_matrix_viscosity_ratio_at_activation'):.2f}" for t in taus)),
