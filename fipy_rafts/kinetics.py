@@ -18,7 +18,7 @@ Functions work on numpy arrays and on FiPy variables alike.
 """
 from __future__ import annotations
 
-__all__ = ["reaction_xi", "reaction_zeta", "thickening", "remodelling_jacobian", "remodelling_jacobian_derivative"]
+__all__ = ["reaction_xi", "reaction_zeta", "thickening", "remodelling_jacobian", "remodelling_jacobian_derivative", "inverse_remodelling_jacobian", "local_stretch_coefficient"]
 
 
 def reaction_xi(xi, zeta, alpha, decay_xi, inhibition_xi):
@@ -40,6 +40,19 @@ def remodelling_jacobian(xi, zeta, density_ratio, xi0, zeta0):
     """K_r(ξ, ζ) = (1 + (r − 1)(ξ⁰ + ζ⁰)) / (1 + (r − 1)(ξ + ζ))."""
     r1 = density_ratio - 1.0
     return (1.0 + r1 * (xi0 + zeta0)) / (1.0 + r1 * (xi + zeta))
+
+
+def inverse_remodelling_jacobian(xi, zeta, density_ratio, xi0, zeta0):
+    """1/K_r = (1 + (r − 1)(ξ + ζ)) / (1 + (r − 1)(ξ⁰ + ζ⁰)), written directly (it also takes FiPy
+    variables, for the species' implicit terms)."""
+    r1 = density_ratio - 1.0
+    return (1.0 + r1 * (xi + zeta)) / (1.0 + r1 * (xi0 + zeta0))
+
+
+def local_stretch_coefficient(coupling, shear_modulus):
+    """c = w²/(4G): the local mechanical answer δφ = w δn/(4G) fed back into μ = −w(φ − 1) + …
+    (the fixed-stress split's coefficient, and the slope of the local-linear closure φ = 1 + W/(4G))."""
+    return coupling ** 2 / (4 * shear_modulus)
 
 
 def remodelling_jacobian_derivative(xi, zeta, density_ratio, xi0, zeta0):

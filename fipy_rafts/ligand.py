@@ -33,7 +33,7 @@ from typing import Callable
 
 import numpy as np
 
-from .scene import SceneError
+from .errors import SceneError
 
 __all__ = ["GammaKernel", "StepKernel", "PulseTrainKernel", "NoKernel", "KERNELS", "PATTERNS",
            "LigandSource", "spot_pattern", "spot_centres", "user_pattern", "register_kernel",

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from .bdf import ORDERS as BDF_ORDERS
+from .errors import SceneError
 from .mesh import MAX_CELLS, MeshSpec
 from .parameters import PARAMETER_SETS
 from .units import INTERNAL, UnitError, format_quantity, to_internal
@@ -33,10 +35,6 @@ log = logging.getLogger(__name__)
 __all__ = ["SceneError", "Scene", "load_scene", "scene_from_dict", "SECTIONS",
            "MeshConfig", "Physics", "ViscosityConfig", "LigandConfig", "InitialConfig",
            "TimeConfig", "SolverConfig", "ObservablesConfig", "OutputConfig", "SceneInfo"]
-
-
-class SceneError(ValueError):
-    """Invalid scene input (one line: key and what is allowed)."""
 
 
 # ---------------------------------------------------------------- field helpers
@@ -169,11 +167,18 @@ class Physics:
         return self.coupling_xi * s, self.coupling_zeta * s
 
 
+def _registered_laws() -> tuple:
+    """The viscosity laws a scene may name: the built-in ones and any registered since import."""
+    from .viscosity import LAWS
+    return tuple(LAWS)
+
+
 @dataclasses.dataclass(frozen=True)
 class ViscosityConfig:
     """[viscosity]: Kelvin-Voigt viscosity law (model guide §5; fipy_rafts.viscosity)."""
-    law: str = _f("strain-sensitive", "choice", "a registered law (fipy_rafts.viscosity.LAWS)",
-                  choices=("newtonian", "strain-sensitive"))
+    law: str = _f("strain-sensitive", "choice", "a registered law (fipy_rafts.viscosity.LAWS: newtonian, "
+                  "strain-sensitive, or one a script added with fipy_rafts.viscosity.register)",
+                  choices=lambda: _registered_laws())
     eta0: float = _f(1e-4, "viscosity", "eta (newtonian) or eta0 (strain-sensitive); 100 Pa s", _nonneg)
     tau: float = _f(17.35, "", "strain sensitivity tau of eta0 [1 + tau (tr C - 3)]", _nonneg)
 
@@ -213,7 +218,7 @@ class TimeConfig:
     dt_max: float = _f(20.0, "time", "largest step", _positive)
     adaptive: bool = _f(True, "bool", "adapt the step to the error estimate")
     scheme: str = _f("bdf2", "choice", "time integrator of the coupled step: variable-step bdf2 (second "
-                     "order; the first step is bdf1) or bdf1 (backward Euler)", choices=("bdf1", "bdf2"))
+                     "order; the first step is bdf1) or bdf1 (backward Euler)", choices=tuple(f"bdf{p}" for p in BDF_ORDERS))
     tolerance: float = _f(1e-3, "", "local error tolerance of the adaptive step", _positive)
     error_norm: str = _f("max", "choice", "norm of the local error estimate over the cells: max, or the "
                          "area-weighted root mean square", choices=("max", "rms"))
@@ -375,10 +380,11 @@ def _convert(section: str, fld: dataclasses.Field, value: Any):
                 raise SceneError(f"{key}: expected an integer, got {value!r}")
             return value
         if kind == "choice":
-            if value not in md["choices"]:
-                close = difflib.get_close_matches(str(value), md["choices"], n=1)
+            choices = md["choices"]() if callable(md["choices"]) else md["choices"]
+            if value not in choices:
+                close = difflib.get_close_matches(str(value), choices, n=1)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise SceneError(f"{key}: {value!r} is not one of {', '.join(md['choices'])}{hint}")
+                raise SceneError(f"{key}: {value!r} is not one of {', '.join(choices)}{hint}")
             return value
         if kind.startswith("list:"):
             if not isinstance(value, (list, tuple)):
@@ -582,6 +588,8 @@ def describe_defaults() -> str:
             unit = INTERNAL.get(kind, kind[5:] and INTERNAL.get(kind[5:], "")) if kind not in ("str", "int", "bool", "choice") else ""
             d = fld.default
             shown = "(from set)" if d is None else repr(d)
-            choices = f" one of {'|'.join(fld.metadata['choices'])}" if fld.metadata["choices"] else ""
+            allowed = fld.metadata["choices"]
+            allowed = allowed() if callable(allowed) else allowed
+            choices = f" one of {'|'.join(allowed)}" if allowed else ""
             lines.append(f"  {fld.name:28s} {shown:>14s} {unit:14s} {fld.metadata['doc']}{choices}")
     return "\n".join(lines)

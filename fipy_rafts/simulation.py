@@ -26,7 +26,9 @@ from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolde
                      write_snapshot)
 from .species import SpeciesSolver, initial_cell_xi
 from .stability import GrowthRateLimit, check_rest_state, rest_phi_and_creep_time
-from .stepper import StaggeredStepper, StepController, StepStop
+from .step_control import StepController, StepStop
+from .stepper import StaggeredStepper
+from .kinetics import local_stretch_coefficient
 from .viscosity import make_law
 from .wellmixed import solve_well_mixed
 
@@ -173,10 +175,9 @@ class Simulation:
         else:
             log.info("local-linear mechanics: phi = 1 + W/(4G), no mechanics solve")
         if mode != "none" and sc.solver.fixed_stress:
-            w_xi, w_zeta = P.couplings
-            self.species.set_fixed_stress(w_xi ** 2 / (4 * P.shear_modulus), w_zeta ** 2 / (4 * P.shear_modulus))
-            log.info("fixed-stress split: c = %.3g, %.3g MPa", w_xi ** 2 / (4 * P.shear_modulus),
-                     w_zeta ** 2 / (4 * P.shear_modulus))
+            c = [local_stretch_coefficient(w, P.shear_modulus) for w in P.couplings]
+            self.species.set_fixed_stress(*c)
+            log.info("fixed-stress split: c = %.3g, %.3g MPa", *c)
         if not P.include_zeta:
             log.info("include_zeta = false: zeta frozen at %g, not solved", sc.initial.zeta)
         if self.law.strain_dependent:
@@ -189,16 +190,12 @@ class Simulation:
         self.growth_limit = None
         limit = None
         if T.adaptive and T.growth_limit > 0:
-            self.growth_limit = GrowthRateLimit(P, xi0=sc.initial.xi, zeta0=sc.initial.zeta,
-                                                viscosity=self.law.reference if mode != "none" else 0.0,
-                                                factor=T.growth_limit, centers=mesh.cell_centers)
+            self.growth_limit = GrowthRateLimit.from_scene(sc, viscosity=self.law.reference if mode != "none" else 0.0,
+                                                           centers=mesh.cell_centers)
             limit = self._growth_dt_limit
             log.info("growth-rate step limit: s_max dt <= %g in cells still in the linear regime",
                      T.growth_limit)
-        self.controller = StepController(T.tolerance, T.dt_min, T.dt_max, adaptive=T.adaptive,
-                                         norm=T.error_norm, weights=np.tile(mesh.cell_areas, 3), scheme=T.scheme,
-                                         dt_initial=T.dt_initial, growth_limit=limit,
-                                         species_range=(sc.solver.species_min, sc.solver.species_max))
+        self.controller = StepController.from_scene(sc, weights=np.tile(mesh.cell_areas, 3), growth_limit=limit)
         log.info("time scheme %s, tolerance %g (%s norm)", T.scheme, T.tolerance, T.error_norm)
         self.dt_prev = None
         self.snapshot_times = snapshot_times(sc)
@@ -220,6 +217,7 @@ class Simulation:
             while self.next_snapshot < len(self.snapshot_times) and self.snapshot_times[self.next_snapshot] <= 0:
                 self._snapshot()
                 self.next_snapshot += 1
+        self.stepper.attach(self.controller)
 
     # ---------------------------------------------------------- checkpoints
     def _capture(self):
@@ -342,6 +340,10 @@ class Simulation:
             self.timing["species+mechanics"] += time.perf_counter() - t0
             self._stop(str(exc))
         self.timing["species+mechanics"] += time.perf_counter() - t0
+        return self._account(outcome)
+
+    def _account(self, outcome):
+        """The run's counters after one accepted step (:class:`~fipy_rafts.step_control.StepOutcome`)."""
         self.rejected_since_last += outcome.rejected
         self.sweeps_total += outcome.info.sweeps
         self.dt_prev = outcome.dt
@@ -456,10 +458,24 @@ class Simulation:
 
     # ---------------------------------------------------------- whole run
     def evolve(self):
-        while not self.done:
-            info = self.step()
-            self.observe(self.dt_prev, info)
-            self.write()
+        """Run to ``time.end``: the stepper's :meth:`~fipy_rafts.stepper.StaggeredStepper.advance` under
+        the controller, hitting the snapshot times, observing and writing after every accepted step."""
+        if self.done:
+            return
+        T = self.scene.time
+        self._step_started = time.perf_counter()
+        try:
+            self.stepper.advance(T.end, stop_times=self.snapshot_times[self.next_snapshot:], callback=self._after_step)
+        except StepStop as exc:
+            self.timing["species+mechanics"] += time.perf_counter() - self._step_started
+            self._stop(str(exc))
+
+    def _after_step(self, stepper, outcome):
+        self.timing["species+mechanics"] += time.perf_counter() - self._step_started
+        info = self._account(outcome)
+        self.observe(self.dt_prev, info)
+        self.write()
+        self._step_started = time.perf_counter()
 
     def finish(self) -> dict:
         wall = time.perf_counter() - self.t_wall0

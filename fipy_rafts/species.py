@@ -137,7 +137,8 @@ from fipy.tools import numerix
 
 from .bdf import BDFStep, bdf_step
 from .double_well import DoubleWell
-from .kinetics import remodelling_jacobian, thickening
+from .initial import initial_cell_xi
+from .kinetics import inverse_remodelling_jacobian, remodelling_jacobian, thickening
 from .linear_solvers import SolverFailure, make_linear_solver
 from .pair_system import PairCoefficients, PairSolveError, PairSystem
 
@@ -411,13 +412,6 @@ class _Pair:
         self.older = None if older is None else np.array(older, dtype=float)
 
 
-def initial_cell_xi(initial, n_cells):
-    """ξ⁰ plus the scene's seeded cell noise, ``ξ⁰ + a (2 U[0,1) − 1)`` per cell (PCG64 with
-    ``initial.noise_seed``); the one realisation used by both solvers."""
-    rng = np.random.Generator(np.random.PCG64(initial.noise_seed))
-    return initial.xi + initial.noise * (2.0 * rng.random(n_cells) - 1.0)
-
-
 def _cell_array(value, n_cells, what):
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:
@@ -525,9 +519,7 @@ class SpeciesSolver:
         return alpha - p.decay_xi - p.inhibition_xi * zeta, -p.decay_zeta + p.activation_zeta * xi
 
     def _inverse_kr(self, xi, zeta):
-        r1 = self.physics.density_ratio - 1.0
-        s0 = self.kr_reference[0] + self.kr_reference[1]
-        return (1.0 + r1 * (xi + zeta)) / (1.0 + r1 * s0)
+        return inverse_remodelling_jacobian(xi, zeta, self.physics.density_ratio, *self.kr_reference)
 
     def _initialise_psi(self):
         """ψ_i = K_r μ_i of the current state (consistent start for the θ-scheme, good first guess)."""
@@ -779,7 +771,7 @@ class CahnHilliard:
 
     Two drivers: :meth:`step` (a fixed step, accepted, or :class:`ConvergenceError`) and
     :meth:`advance` (adaptive steps to a time, with the project's step controller
-    :class:`fipy_rafts.stepper.StepController`: local error of n in the area-weighted rms norm).
+    :class:`fipy_rafts.step_control.StepController`: local error of n in the area-weighted rms norm).
     :attr:`time` is t_old + Δt of the accepted steps, and exactly the target time after
     :meth:`advance`.  :meth:`state`/:meth:`set_state` restart a run exactly.
 
@@ -819,7 +811,7 @@ class CahnHilliard:
                  scheme="convex-split", stabilization=None, linear_solver="lu",
                  mobility_law="constant", solver_tolerance=1e-12, time_scheme="bdf2", assembly="fast",
                  sweeps=20, sweep_tolerance=1e-10):
-        from .stepper import TIME_SCHEMES
+        from .step_control import TIME_SCHEMES
         if time_scheme not in TIME_SCHEMES:
             raise ValueError(f"time_scheme: {time_scheme!r} is not one of {', '.join(TIME_SCHEMES)}")
         self.fmesh = fm = _fipy_mesh(mesh)
@@ -969,25 +961,17 @@ class CahnHilliard:
         """Adaptive steps to ``t_end`` (exactly), with local error ``tolerance`` on n.
 
         ``stop_times`` are hit exactly; ``callback(self, outcome)`` runs after every accepted step.
-        Returns the list of :class:`~fipy_rafts.stepper.StepOutcome`.  Calling it again continues
+        Returns the list of :class:`~fipy_rafts.step_control.StepOutcome`.  Calling it again continues
         with the step size and history it left off with."""
-        from .stepper import StepController
+        from .step_control import StepController
         ctl = getattr(self, "_controller", None)
         if ctl is None or ctl.tolerance != tolerance:
             dt0 = dt_initial if dt_initial is not None else (ctl.dt if ctl is not None else 1e-3 * max(t_end - self.t, 1e-9))
             ctl = StepController(tolerance, dt_min, dt_max, norm=norm, weights=self.cell_areas,
                                  scheme=self.time_scheme, dt_initial=dt0)
-            ctl.start(self.state_vector())
             if self._pair.older is not None and self.dt_prev:
-                ctl._record(self.state_vector(), self.dt_prev)
-                ctl.values[1] = np.array(self._pair.older)
+                ctl.seed([self.state_vector(), self._pair.older], [self.dt_prev])
+            else:
+                ctl.start(self.state_vector())
             self._controller = ctl
-        marks = sorted({float(s) for s in stop_times if self.t < s < t_end} | {float(t_end)})
-        out = []
-        for mark in marks:
-            while self.t < mark * (1 - 1e-14) - 1e-300:
-                outcome = ctl.advance(self, mark)
-                out.append(outcome)
-                if callback is not None:
-                    callback(self, outcome)
-        return out
+        return ctl.advance_to(self, t_end, stop_times=stop_times, callback=callback)

@@ -35,7 +35,7 @@ import numpy as np
 from .double_well import double_well_curvature, double_well_derivative
 from .kinetics import (remodelling_jacobian, thickening,
                        remodelling_jacobian_derivative)
-from .scene import SceneError
+from .errors import SceneError
 from .viscosity import make_law
 from .homogeneous import homogeneous_J0
 
@@ -320,6 +320,13 @@ class GrowthRateLimit:
     centers : (n_cells, 2) array or None
         Cell centres (µm), for the distance to the nearest raft interface.
     """
+
+    @classmethod
+    def from_scene(cls, scene, *, viscosity, centers=None) -> "GrowthRateLimit":
+        """The limit of a scene: its physics, the initial fractions as the reference state and
+        c = ``time.growth_limit``; ``viscosity`` is η of the self-consistency (0 without mechanics)."""
+        return cls(scene.parameters, xi0=scene.initial.xi, zeta0=scene.initial.zeta, viscosity=viscosity,
+                   factor=scene.time.growth_limit, centers=centers)
 
     def __init__(self, physics, *, xi0, zeta0, viscosity=0.0, factor=0.5, spacing=0.01, centers=None):
         self.physics = physics

@@ -76,7 +76,21 @@ LAWS: dict[str, type] = {"newtonian": Newtonian, "strain-sensitive": StrainSensi
 
 
 def register(name: str):
-    """Class decorator adding a law to :data:`LAWS`."""
+    """Class decorator adding a law to :data:`LAWS` under ``name``; a scene then selects it with
+    ``viscosity.law = name`` (checked when the scene is loaded, so register before loading).  The
+    class is built as ``cls(viscosity_config)`` (the scene's ``[viscosity]``: ``eta0``, ``tau``) and
+    provides ``value(trC)``, ``derivative(trC)`` and ``strain_dependent``::
+
+        @register("saturating")
+        class Saturating(ViscosityLaw):
+            strain_dependent = True
+            def __init__(self, config):
+                self.eta0, self.tau = config.eta0, config.tau
+            def value(self, trC):
+                return self.eta0 * (1 + self.tau * np.tanh(np.asarray(trC) - 3))
+            def derivative(self, trC):
+                return self.eta0 * self.tau / np.cosh(np.asarray(trC) - 3) ** 2
+    """
     def deco(cls):
         LAWS[name] = cls
         cls.name = name

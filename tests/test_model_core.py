@@ -163,3 +163,22 @@ def test_observe_reports_the_viscosity_law_of_the_run():
     elastic = float(np.sum(sim.mesh.cell_areas * 0.5 * scene.parameters.shear_modulus * (f["trC"] - 3.0)))
     others = sim.species.free_energy(f["phi"])["free_energy_total"]
     assert elastic > 0 and row["free_energy"] == pytest.approx(elastic + others, rel=1e-12)
+
+
+def test_a_registered_law_is_chosen_by_name_in_a_scene(monkeypatch):
+    """A law a script registers (fipy_rafts.viscosity.register) is a valid ``viscosity.law`` and
+    make_law builds it from the scene; an unknown name is still one line with the allowed names."""
+    from fipy_rafts import viscosity
+
+    monkeypatch.setattr(viscosity, "LAWS", dict(viscosity.LAWS))
+
+    @viscosity.register("cubic")
+    class Cubic(_CubicLaw):
+        def __init__(self, config):
+            super().__init__(config.eta0)
+
+    scene = scene_from_dict({"scene": {"name": "law"}, "viscosity": {"law": "cubic", "eta0": "100 Pa*s"}})
+    law = viscosity.make_law(scene.viscosity)
+    assert isinstance(law, Cubic) and law.value(np.array(2.0)) == pytest.approx(1e-4 * 8, rel=1e-15)
+    with pytest.raises(SceneError, match="'quartic' is not one of newtonian, strain-sensitive, cubic"):
+        scene_from_dict({"scene": {"name": "law"}, "viscosity": {"law": "quartic"}})

@@ -117,3 +117,55 @@ def test_growth_limit_ignores_the_membrane_between_formed_rafts():
     g = np.zeros(21)
     g[10] = 5.0
     assert short.dt_limit(xi[:21], np.zeros(21), g) == np.inf
+
+
+# ------------------------------------------------------------------ the controller and the solver API
+def _tiny_scene(**time):
+    from fipy_rafts.scene import scene_from_dict
+
+    return scene_from_dict({"scene": {"name": "api"}, "mesh": {"cell_size": "2 um"}, "ligand": {"pattern": "uniform"},
+                            "time": {"end": "4 s", "dt_initial": "0.5 s", "tolerance": 1e-3, **time},
+                            "output": {"figures": False, "vtu": False, "log_interval": 1e9}})
+
+
+def test_controller_from_scene_reads_the_scene_and_seed_sets_the_history():
+    from fipy_rafts.step_control import StepController as Ctl
+
+    sc = _tiny_scene(error_norm="rms", scheme="bdf1", dt_max="3 s")
+    ctl = Ctl.from_scene(sc, weights=[1.0, 3.0])
+    assert (ctl.tolerance, ctl.norm, ctl.scheme, ctl.max_order, ctl.dt, ctl.dt_max) == (1e-3, "rms", "bdf1", 1, 0.5, 3.0)
+    assert ctl.species_range == (sc.solver.species_min, sc.solver.species_max)
+    assert Ctl.from_scene(sc, scheme="bdf2").max_order == 2
+    ctl = Ctl.from_scene(_tiny_scene())
+    ctl.seed([np.ones(2), np.zeros(2)], [0.25])
+    assert ctl.order() == 2 and ctl.steps[:1] == [0.25]
+    np.testing.assert_array_equal(ctl.get_state()["history_1"], np.zeros(2))
+    with pytest.raises(ValueError, match="2 values need 1 steps"):
+        ctl.seed([np.ones(2), np.zeros(2)], [])
+
+
+def test_staggered_stepper_has_the_solver_api_of_the_baseline():
+    """step(dt) takes one fixed accepted step; advance(t) steps under the attached controller and hits
+    the stop times exactly; after fixed steps the controller starts afresh from the new state."""
+    from fipy_rafts.mesh import MeshSpec, build_mesh
+    from fipy_rafts.simulation import Simulation
+    from fipy_rafts.step_control import StepController as Ctl
+
+    sc = _tiny_scene()
+    sim = Simulation(sc, None, mesh=build_mesh(MeshSpec(cell_size=2.0), cache=False))
+    sim.initialise()
+    stepper = sim.stepper
+    info = stepper.step(0.25)
+    assert info.converged and info.order == 1 and stepper.t == 0.25
+    assert stepper.step(0.25).order == 2 and stepper.t == 0.5
+    seen = []
+    outcomes = stepper.advance(2.0, stop_times=[1.3], callback=lambda s, o: seen.append(s.t))
+    assert len(outcomes) == len(seen) and 1.3 in seen and seen[-1] == 2.0
+    # the controller restarted at t = 0.5 (its history is the state it was handed)
+    assert sim.controller.accepted == len(outcomes) + 1       # the first outcome covers two half steps
+    bare = StaggeredStepper(sim.species, None, sim.ligand, n_cells=sim.mesh.n_cells, shear_modulus=1.0,
+                            viscosity_reference=0.0)
+    with pytest.raises(RuntimeError, match="needs a step controller"):
+        bare.advance(1.0)
+    bare.attach(Ctl.from_scene(sc))
+    assert bare.controller.tolerance == 1e-3

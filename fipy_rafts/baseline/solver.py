@@ -23,7 +23,7 @@ Discretisation
   convergence when the scaled update ``max_f ‖δU_f‖∞ / s_f ≤ solver.newton_tolerance``, from the
   linear extrapolation of the last two accepted states (``predictor``).
   Field scales ``s_f = max(‖U_f‖∞, floor_f)`` with floors 10⁻³R (u), 10⁻³ (n), 10⁻³·max(G, 1/(2ε)) (μ).
-* Time-step control: :class:`fipy_rafts.stepper.StepController`, the staggered solver's controller
+* Time-step control: :class:`fipy_rafts.step_control.StepController`, the staggered solver's controller
   with the same scene keys (``time.tolerance``, ``error_norm``, ``scheme``, ``dt_*``,
   ``adaptive``, ``growth_limit``, ``solver.species_min/max``), so a tolerance means the same in both
   solvers.  Its error vector y = (ξ, ζ, φ) holds the triangles' (the FiPy cells') values, cell areas
@@ -32,12 +32,12 @@ Discretisation
   centroid ξ, ζ and P1 gradients; the species range check reads the nodal ξ, ζ.  The solver
   implements the controller's protocol (:meth:`~MonolithicSolver.solve_step`, ``trial_vector``,
   ``state_vector``, ``accept``, ``reject``, ``snapshot``/``restore``, ``species_fields``); a failed
-  Newton raises :class:`fipy_rafts.stepper.StepFailure`.
+  Newton raises :class:`fipy_rafts.step_control.StepFailure`.
 
 Scene keys: ``[parameters]``, ``[viscosity]`` (any registered law: the Jacobian uses its
 ``value`` and ``derivative``), ``[ligand]``, ``[initial]``, ``[time]`` (all keys), ``[solver]``
 ``newton_tolerance``, ``newton_max_iterations``, ``species_min``/``species_max`` (a run stops with
-:class:`fipy_rafts.stepper.StepStop`).  Staggered-only keys (``coupling*``, ``fixed_stress``,
+:class:`fipy_rafts.step_control.StepStop`).  Staggered-only keys (``coupling*``, ``fixed_stress``,
 ``max_sweeps``, ``linear_solver``, ``mechanics``) are ignored: they choose how the staggered solver
 iterates to the same backward-Euler step, not the model.  The viscous term is always kept,
 implicitly (the staggered ``mechanics = "auto"`` drops it when η/(4G) < 10⁻⁴ Δt, a change of the
@@ -83,8 +83,8 @@ from ..double_well import double_well_derivative
 from ..bdf import bdf_step
 from ..constitutive import eta_of_trC, kinematics
 from ..ligand import make_ligand
-from ..species import initial_cell_xi
-from ..stepper import TIME_SCHEMES, StepController, StepFailure, StepInfo
+from ..initial import initial_cell_xi
+from ..step_control import TIME_SCHEMES, StepController, StepFailure, StepInfo
 from .assembly import (SparsePattern, dof_map, element_data, element_matrices, element_residuals, facet_data,
                        linearize, patch_gradient_weights, recovered_rim_gradient, basis_products)
 from .jacobian import bulk_jacobian, integrated_stress
@@ -172,10 +172,8 @@ class MonolithicSolver:
         if scene.time.growth_limit > 0:
             from ..stability import GrowthRateLimit
             from ..viscosity import make_law
-            self.growth_limit = GrowthRateLimit(scene.parameters, xi0=scene.initial.xi, zeta0=scene.initial.zeta,
-                                                viscosity=(law or make_law(scene.viscosity)).reference,
-                                                factor=scene.time.growth_limit,
-                                                centers=np.asarray(mesh.cell_centers, float))
+            self.growth_limit = GrowthRateLimit.from_scene(scene, viscosity=(law or make_law(scene.viscosity)).reference,
+                                                           centers=np.asarray(mesh.cell_centers, float))
         self.elem = element_data(self.skmesh, quadrature_order)
         if rim_gradient not in ("recovered", "element"):
             raise ValueError(f"rim_gradient {rim_gradient!r}: expected 'recovered' or 'element'")
@@ -590,7 +588,7 @@ class MonolithicSolver:
 
     def solve_step(self, bdf) -> StepInfo:
         """A trial step (:class:`fipy_rafts.bdf.BDFStep`) from the committed state, nothing committed;
-        raises :class:`~fipy_rafts.stepper.StepFailure` when Newton does not converge."""
+        raises :class:`~fipy_rafts.step_control.StepFailure` when Newton does not converge."""
         info = self._newton_step(bdf)
         if not info.converged:
             raise StepFailure(f"Newton did not converge in {info.iterations} iterations (dt = {bdf.dt:.3g} s, "
@@ -645,15 +643,12 @@ class MonolithicSolver:
         return info
 
     def _make_controller(self) -> StepController:
-        """The scene's step control (:class:`fipy_rafts.stepper.StepController`): ``time.tolerance``,
+        """The scene's step control (:class:`fipy_rafts.step_control.StepController`): ``time.tolerance``,
         ``error_norm`` (area weights of the triangles), ``scheme``, ``dt_*``, ``adaptive``,
         ``growth_limit`` and the species range ``solver.species_min/max``."""
-        tc, sol = self.scene.time, self.scene.solver
         limit = (lambda solver: solver._growth_dt_limit()) if self.growth_limit is not None else None
-        return StepController(tc.tolerance, tc.dt_min, tc.dt_max, adaptive=tc.adaptive, norm=tc.error_norm,
-                              weights=np.tile(np.asarray(self.mesh.cell_areas, float), 3), scheme=self.time_scheme,
-                              dt_initial=tc.dt_initial, growth_limit=limit,
-                              species_range=(sol.species_min, sol.species_max))
+        return StepController.from_scene(self.scene, weights=np.tile(np.asarray(self.mesh.cell_areas, float), 3),
+                                         growth_limit=limit, scheme=self.time_scheme)
 
     def _sync_controller(self):
         """Give the controller the solver's accepted history when the state changed behind its back
@@ -662,38 +657,33 @@ class MonolithicSolver:
         if self._controller_revision == self._revision:
             return
         if self.U_prev is not None and self.dt_prev:
-            ctl.start(self._vector(self.U_prev))
-            ctl._record(self.state_vector(), self.dt_prev)
+            ctl.seed([self.state_vector(), self._vector(self.U_prev)], [self.dt_prev])
         else:
             ctl.start(self.state_vector())
 
     def advance(self, t_end, *, stop_times=(), callback=None) -> list:
         """Step to ``t_end`` under :attr:`controller` (the scene's step control, shared with the
-        staggered solver); returns the list of :class:`~fipy_rafts.stepper.StepOutcome`.
+        staggered solver); returns the list of :class:`~fipy_rafts.step_control.StepOutcome`.
 
         ``stop_times`` are hit exactly (output times; the kernel's breakpoints are added).
         ``callback(solver, outcome)`` runs after every accepted step.  Raises
-        :class:`~fipy_rafts.stepper.StepStop` when the step reaches ``time.dt_min`` or a nodal ξ or ζ
+        :class:`~fipy_rafts.step_control.StepStop` when the step reaches ``time.dt_min`` or a nodal ξ or ζ
         leaves ``[solver.species_min, solver.species_max]``.  Calling it again continues with the
         step size and history it left off with."""
         self._sync_controller()
-        marks = sorted({float(s) for s in tuple(stop_times) + tuple(self.ligand.kernel.breakpoints())
-                        if self.t < s < t_end} | {float(t_end)})
-        accepted = []
-        for mark in marks:
-            while self.t < mark - 1e-12 * max(1.0, abs(mark)):
-                t0 = _time.perf_counter()
-                parts0 = self.timing["assembly"] + self.timing["linear"] + self.timing["other"]
-                try:
-                    outcome = self.controller.advance(self, mark)
-                finally:
-                    parts = self.timing["assembly"] + self.timing["linear"] + self.timing["other"] - parts0
-                    self.timing["other"] += _time.perf_counter() - t0 - parts
-                    self._controller_revision = self._revision
-                accepted.append(outcome)
-                if callback is not None:
-                    callback(self, outcome)
-        return accepted
+
+        def timed_step(solver, mark):
+            t0 = _time.perf_counter()
+            parts0 = self.timing["assembly"] + self.timing["linear"] + self.timing["other"]
+            try:
+                return self.controller.advance(self, mark)
+            finally:
+                parts = self.timing["assembly"] + self.timing["linear"] + self.timing["other"] - parts0
+                self.timing["other"] += _time.perf_counter() - t0 - parts
+                self._controller_revision = self._revision
+
+        stops = tuple(stop_times) + tuple(self.ligand.kernel.breakpoints())
+        return self.controller.advance_to(self, t_end, stop_times=stops, callback=callback, step=timed_step)
 
     def _growth_dt_limit(self):
         """``time.growth_limit`` / s_max, the staggered solver's rule (:class:`stability.GrowthRateLimit`)
