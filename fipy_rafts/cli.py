@@ -8,7 +8,7 @@
     fipy-rafts scenes
 
 SCENE is a path to a TOML file or the name of a scene in the repository's
-``runs/`` folder (``reference`` means ``runs/reference.toml``).  Nothing else
+``runs/`` folder (``convergence`` means ``runs/convergence.toml``).  Nothing else
 in the package imports this module.
 
 Exit status: 0 done; 2 refused input (scene, command line, run folder, mesh),

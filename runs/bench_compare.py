@@ -39,7 +39,7 @@ from fipy_rafts.scene import load_scene
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("scene", nargs="?", default="runs/reference.toml")
+    p.add_argument("scene", nargs="?", default="runs/convergence.toml")
     p.add_argument("--end", type=float, default=None, help="shorten the window to this end time (s)")
     p.add_argument("--ladder", nargs="+", default=None, metavar="HF:TF")
     p.add_argument("--solvers", nargs="+", default=["staggered", "monolithic"])

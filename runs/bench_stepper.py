@@ -1,6 +1,6 @@
 """Benchmark of the staggered stepper on the reference scene.
 
-Runs ``runs/reference.toml`` (or SCENE) once per coupling method and prints wall and CPU time,
+Runs ``runs/convergence.toml`` (or SCENE) once per coupling method and prints wall and CPU time,
 steps (accepted / rejected / cut by the growth limit), sweeps per step, mechanics Newton iterations
 per sweep, and the share of wall time in the species, the mechanics, observables and output.
 
@@ -35,7 +35,7 @@ from fipy_rafts.simulation import RunStopped, Simulation  # noqa: E402
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("scene", nargs="?", default=str(Path(__file__).with_name("reference.toml")))
+    p.add_argument("scene", nargs="?", default=str(Path(__file__).with_name("convergence.toml")))
     p.add_argument("--end", type=float, help="end time in s (default: the scene's)")
     p.add_argument("--methods", nargs="+", default=["gauss-seidel", "aitken", "anderson", "anderson-reuse"])
     p.add_argument("--set", dest="overrides", action="append", default=[])

@@ -8,7 +8,7 @@ bdf2 reference run of the same mesh:
     square 200², ρ = 5, κ = 2, M = 5) at cell size 2.8 to t = 1000: F(100) and F(1000) and their
     relative errors, steps, wall and CPU time.
 ``reference``
-    The reference scene (runs/reference.toml, its mesh) from 0 to 600 s, through the raft burst:
+    The reference scene (runs/convergence.toml, its mesh) from 0 to 600 s, through the raft burst:
     before the burst, the burst time (max ξ first above 0.6) and mean ξ at 150 s; after it, the
     activation time (peak of mean ξ), max φ, and the rms difference of φ_Lo(t) from the reference
     on a 1 s grid; steps, wall and CPU time.
@@ -92,7 +92,7 @@ def scene_run(scheme, tolerance, end, extra):
     from fipy_rafts.simulation import Simulation
     overrides = [f"time.scheme='{scheme}'", f"time.tolerance={tolerance}", f"time.end={end}",
                  "output.figures=false", "output.vtu=false", "output.snapshot_times=[]"] + list(extra)
-    scene = load_scene(ROOT / "runs" / "reference.toml", overrides)
+    scene = load_scene(ROOT / "runs" / "convergence.toml", overrides)
     sim = Simulation(scene, None)
     sim.capture = True
     c0, w0 = time.process_time(), time.perf_counter()

@@ -12,7 +12,7 @@ def test_help_lists_scenes(capsys):
         main(["--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    assert "scenes in runs/" in out and "well-mixed" in out and "reference" in out
+    assert "scenes in runs/" in out and "well-mixed" in out and "convergence" in out
 
 
 @pytest.mark.parametrize("body, key", [

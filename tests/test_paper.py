@@ -83,7 +83,7 @@ def test_each_study_runs_the_law_its_figure_states():
 def test_base_is_the_reference_scene_with_the_calibrated_closures(calibrate):
     record = json.loads((PAPER / "calibration.json").read_text())
     base = fr.load_scene(PAPER / "base.toml")
-    ref = fr.load_scene(PAPER.parent / "reference.toml")
+    ref = fr.load_scene(PAPER.parent / "convergence.toml")
     a, b = ref.to_dict(units=False), base.to_dict(units=False)
     changed = {(s, k) for s in a for k in a[s] if a[s][k] != b[s][k]}
     assert changed <= {("scene", "name"), ("scene", "description"), ("parameters", "coupling_reference_modulus"),
@@ -111,7 +111,7 @@ def test_vectorised_homogeneous_stretch_equals_the_package(calibrate):
 
 def test_two_phase_model_gives_the_raft_cores_of_the_reference_scene(calibrate):
     """The cheap model's core phi on the reference scene against its spatial runs (README): 1.123-1.142."""
-    ref = fr.load_scene(PAPER.parent / "reference.toml")
+    ref = fr.load_scene(PAPER.parent / "convergence.toml")
     kin = calibrate.kinetics(ref)
     core = calibrate.raft_core(ref, kin["peak_xi"], kin["zeta_at_peak"])
     assert 1.10 < core["phi_core"] < 1.16

@@ -18,7 +18,7 @@ STEPS = 2
 
 
 def test_the_scenes_are_there():
-    assert {"agreement", "demo", "literal", "rafts", "reference", "well-mixed"} <= set(SCENES)
+    assert {"agreement", "demo", "literal", "rafts", "convergence", "well-mixed"} <= set(SCENES)
 
 
 def test_default_scene_is_the_calibrated_paper_scene_at_tau0():

@@ -108,7 +108,7 @@ def test_second_sweep_runs_nothing_and_reruns_unfinished_runs(tmp_path, monkeypa
 
 def test_interrupted_spatial_run_restarts_from_its_checkpoint(tmp_path, monkeypatch):
     path = tmp_path / "study.toml"
-    path.write_text(f"[study]\nname = 'sp'\nbase = '{(RUNS / 'reference.toml').as_posix()}'\n"
+    path.write_text(f"[study]\nname = 'sp'\nbase = '{(RUNS / 'convergence.toml').as_posix()}'\n"
                     "[grid]\nparameters.young_modulus = ['5 MPa', '8 MPa', '13 MPa']\n")
     study = load_study(path)
     out = tmp_path / "sweep"

@@ -68,7 +68,7 @@ import fipy_rafts as fr
 from fipy_rafts.stability import fastest_mode
 
 HERE = Path(__file__).resolve().parent
-REFERENCE = HERE.parent / "reference.toml"
+REFERENCE = HERE.parent / "convergence.toml"
 BASE = HERE / "base.toml"
 CALIBRATION = HERE / "calibration.json"
 STUDY_MODULI = (2.0, 5.0, 8.0, 13.0)      # MPa, the E of Figs 3A and 3B
@@ -543,7 +543,7 @@ def write_base(closures: Closures, path: Path = BASE):
     data = tomllib.loads(text)
     header = (
         "# Calibrated base scene of the paper studies (runs/paper/*.toml), written by runs/paper/calibrate.py\n"
-        "# (issue 18): runs/reference.toml with the closures of Figs 3-5 fitted jointly (cheap models, then coarse\n"
+        "# (issue 18): runs/convergence.toml with the closures of Figs 3-5 fitted jointly (cheap models, then coarse\n"
         "# spatial runs in the loop; runs/paper/README.md has the table) and the law of Figs 3-4 as the paper\n"
         "# states it (Newtonian, 100 Pa s). Do not edit by hand: rerun\n"
         "#   python runs/paper/calibrate.py\n"
