@@ -74,6 +74,25 @@ def test_resume_with_the_modified_mechanics_newton(tmp_path, monkeypatch):
     assert_same_run(folder, reference, ["interrupted", "completed"])
 
 
+def test_resume_carries_the_kept_secant_columns(tmp_path, monkeypatch):
+    """anderson-reuse keeps the secant columns of the last steps: at a tight coupling tolerance (3-4
+    sweeps a step) the checkpoint written at the interrupt holds them (asserted: the default scene's
+    two sweeps a step form none), and the resumed run equals the uninterrupted one row by row (with the
+    columns left out of the checkpoint, it does not)."""
+    path = tmp_path / "columns.toml"
+    path.write_text(SCENE.replace('coupling = "anderson-reuse"', 'coupling = "anderson-reuse"\ncoupling_tolerance = 1e-9'))
+    reference = (tmp_path / "reference", run_scene(load_scene(path), tmp_path / "reference"))
+    folder = tmp_path / "run"
+    with monkeypatch.context() as m:
+        raise_signal_on_call(m, StaggeredStepper, "accept", 9, signal.SIGINT)
+        with pytest.raises(Interrupted):
+            run_scene(load_scene(path), folder)
+    with np.load(folder / "checkpoint.npz") as ck:
+        assert int(ck["state_accelerator_count"]) >= 1 and ck["state_accelerator_dR0"].shape[1] >= 1
+    run_scene(load_scene(path), folder, restart=True)
+    assert_same_run(folder, reference, ["interrupted", "completed"])
+
+
 @pytest.fixture(scope="module")
 def reference(scene_path, tmp_path_factory):
     folder = tmp_path_factory.mktemp("reference") / "run"
