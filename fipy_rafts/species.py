@@ -137,6 +137,7 @@ from fipy.tools import numerix
 
 from .bdf import BDFStep, bdf_step
 from .double_well import DoubleWell
+from .energy import free_energy
 from .initial import initial_cell_xi
 from .kinetics import inverse_remodelling_jacobian, remodelling_jacobian, thickening
 from .linear_solvers import SolverFailure, make_linear_solver
@@ -732,14 +733,14 @@ class SpeciesSolver:
         return sum(discrete_gradient_energy(self.fmesh, np.asarray(v.value), self.gradient) for v in (self.xi, self.zeta))
 
     def free_energy(self, phi=1.0) -> dict:
-        """Chemical, gradient, coupling and total free energy (module docstring; no elastic part), MPa·µm²."""
+        """Chemical, gradient, coupling and total free energy at the stretch ``phi``
+        (:func:`fipy_rafts.energy.free_energy` without its elastic part; the gradient part in this
+        solver's discrete form), MPa·µm²."""
         phi = _cell_array(phi, self.n_cells, "phi")
-        fields = [np.asarray(self.xi.value), np.asarray(self.zeta.value)]
-        a = self.cell_areas
-        chem = sum(float(a @ self.well.energy(v)) for v in fields)
-        grad = self.gradient_energy()
-        w = self.couplings
-        coup = -float(a @ ((phi - 1.0) * sum(w[i] * (fields[i] - self.reference[i]) for i in range(2))))
+        parts = free_energy(self.cell_areas, np.asarray(self.xi.value), np.asarray(self.zeta.value), phi, 3.0,
+                            shear_modulus=0.0, epsilon=self.physics.epsilon, couplings=self.couplings,
+                            initial=self.reference, gradient_energy=self.gradient_energy())
+        chem, grad, coup = parts["double_well"], parts["gradient"], parts["coupling"]
         return {"free_energy_chemical": chem, "free_energy_gradient": grad,
                 "free_energy_coupling": coup, "free_energy_total": chem + grad + coup}
 
