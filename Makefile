@@ -10,7 +10,7 @@ $(BIN)/.installed: setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"
-	# PARDISO (Intel MKL, from PyPI) factorises 1.7-3.7x faster than SuperLU here; SuperLU stays the fallback
+	# PARDISO (Intel MKL, from PyPI) factorises 1.6-3.4x faster than SuperLU here (runs/bench_direct.py); SuperLU stays the fallback
 	$(BIN)/python -m pip install --quiet -e ".[pardiso]" || echo "PARDISO not available: the solvers use SuperLU"
 	touch $@
 
