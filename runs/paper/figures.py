@@ -597,7 +597,7 @@ def fig1(out: Path, dpi: int = 90):
         lo, hi = n < 0.5, n >= 0.5
         rows.append((phi, n[lo][np.argmin(g[lo])], g[lo].min(), n[hi][np.argmin(g[hi])], g[hi].min()))
     ax.set(xlabel="n (GPCR fraction ξ)", ylabel="f(n) − w_ξ (φ − 1)(n − n⁰) [MPa]",
-           title=f"1: the double well tilted by the coupling (w_ξ = {w:.3g} MPa at E = {P.young_modulus:g} MPa)")
+           title=f"1: the double well tilted by the coupling\n(w_ξ = {w:.3g} MPa at E = {P.young_modulus:g} MPa)")
     ax.axhline(0, color="k", lw=0.5)
     ax.legend(fontsize=7)
     png = out / "paper-fig1.png"
@@ -607,8 +607,13 @@ def fig1(out: Path, dpi: int = 90):
                       [[f"{p:g}", f"{a:.3f}", f"{b:.4f}", f"{c:.3f}", f"{d:.4f}"] for p, a, b, c, d in rows])
     thick = [r for r in rows if r[0] > 1]
     thin = [r for r in rows if r[0] < 1]
-    claims = [("thickening (φ > 1) makes the active state the lower minimum", all(r[4] < r[2] for r in thick), ""),
-              ("thinning (φ < 1) makes the inactive state the lower minimum", all(r[2] < r[4] for r in thin), "")]
+    def gaps(sel):
+        return ", ".join(f"φ = {r[0]:g}: {r[4] - r[2]:+.3f} MPa" for r in sel)
+
+    claims = [("thickening (φ > 1) makes the active state the lower minimum", all(r[4] < r[2] for r in thick),
+               "active − inactive minimum " + gaps(thick)),
+              ("thinning (φ < 1) makes the inactive state the lower minimum", all(r[2] < r[4] for r in thin),
+               "active − inactive minimum " + gaps(thin))]
     return png, "### Fig. 1: the tilted double well\n\n" + table + "\n\n" + _verdicts(claims) + "\n"
 
 
