@@ -77,6 +77,8 @@ class SolverRun:
     status: str = "ok"
     dt: float = float("nan")
     timing: dict = dataclasses.field(default_factory=dict)
+    #: CPU seconds of the run (this process, ``time.process_time``): the cost on a loaded machine
+    cpu_time: float = float("nan")
 
     def observable(self, name):
         """A :class:`~fipy_rafts.observables.TimeSeriesSummary` value over the rows with t > 0."""
@@ -99,14 +101,14 @@ def run_staggered(scene, mesh, times) -> SolverRun:
     sc = scene.replace(output={"snapshot_times": list(times), "figures": False, "vtu": False})
     sim = Simulation(sc, None, mesh=mesh)
     sim.capture = True
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     status = "ok"
     try:
         sim.initialise()
         sim.evolve()
     except RunStopped as exc:
         status = f"stopped: {exc}"
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     timing = {}
     if sim.stepper is not None:
         timing.update(sim.stepper.timing)
@@ -114,7 +116,7 @@ def run_staggered(scene, mesh, times) -> SolverRun:
     timing.update(observe=sim.timing["observe"], write=sim.timing["write"])
     return SolverRun("staggered", sc.mesh.cell_size, sc.time.tolerance, mesh, sim.captured,
                      _series_dict(sim.series), wall, sim.accepted, sim.sweeps_total, status,
-                     dt=sc.time.dt_initial, timing=timing)
+                     dt=sc.time.dt_initial, timing=timing, cpu_time=cpu)
 
 
 def run_monolithic(scene, mesh, times) -> SolverRun:
@@ -137,7 +139,7 @@ def run_monolithic(scene, mesh, times) -> SolverRun:
                 fields[float(t)] = {k: np.array(v) for k, v in f.items()}
         observe_seconds[0] += time.perf_counter() - t_obs
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     solver = MonolithicSolver(mesh, scene)
     observe(solver, None)
     status = "ok"
@@ -146,11 +148,11 @@ def run_monolithic(scene, mesh, times) -> SolverRun:
             solver.advance(t, stop_times=times, callback=observe)
     except StepStop as exc:
         status = f"stopped: {exc}"
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     timing = dict(solver.timing, observe=observe_seconds[0])
     return SolverRun("monolithic", scene.mesh.cell_size, scene.time.tolerance, mesh, fields, _series_dict(rows),
                      wall, solver.controller.accepted, solver.newton_iterations, status,
-                     dt=scene.time.dt_initial, timing=timing)
+                     dt=scene.time.dt_initial, timing=timing, cpu_time=cpu)
 
 
 def transfer(source_mesh, values, target_points):
@@ -240,7 +242,7 @@ def compare_scene(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monolithi
     for r in runs + ([ref] if ref not in runs else []):
         row = {"solver": r.solver, "cells": r.mesh.n_cells, "cell_size": r.cell_size, "tolerance": r.tolerance,
                "wall": r.wall_time, "steps": r.steps, "iterations": r.iterations, "status": r.status,
-               "reference": r is ref}
+               "reference": r is ref, "cpu": r.cpu_time}
         row["timing"] = dict(r.timing)
         row["dt"] = r.dt
         row["max_phi_field_err"] = float("nan")
@@ -270,7 +272,7 @@ def compare_scene(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monolithi
 def format_table(rows, times) -> str:
     """The ladder table: costs, field errors at ``times``, max φ at the last time (``e_maxphi_t``),
     and the time-series observables (``e_maxphi``: max φ over t > 0)."""
-    head = (f"{'solver':11s} {'cells':>6s} {'h[um]':>6s} {'tol':>8s} {'dt0[s]':>7s} {'wall[s]':>8s} {'steps':>6s} "
+    head = (f"{'solver':11s} {'cells':>6s} {'h[um]':>6s} {'tol':>8s} {'dt0[s]':>7s} {'wall[s]':>8s} {'cpu[s]':>8s} {'steps':>6s} "
             f"{'iters':>6s} "
             + " ".join(f"{'xi@' + format(t, 'g'):>9s} {'phi@' + format(t, 'g'):>9s}" for t in times)
             + f" {'e_maxphi_t':>10s} {'t_act':>8s} {'e_tact':>8s} {'e_maxphi':>8s} {'e_visc':>8s}")
@@ -278,7 +280,7 @@ def format_table(rows, times) -> str:
     for r in rows:
         errs = " ".join(f"{r[f'xi_err@{t:g}']:9.2e} {r[f'phi_err@{t:g}']:9.2e}" for t in times)
         lines.append(f"{r['solver']:11s} {r['cells']:6d} {r['cell_size']:6.3f} {r['tolerance']:8.1e} "
-                     f"{r.get('dt', float('nan')):7.3g} {r['wall']:8.1f} {r['steps']:6d} {r['iterations']:6d} {errs} "
+                     f"{r.get('dt', float('nan')):7.3g} {r['wall']:8.1f} {r.get('cpu', float('nan')):8.1f} {r['steps']:6d} {r['iterations']:6d} {errs} "
                      f"{r.get('max_phi_field_err', float('nan')):10.2e} "
                      f"{r.get('activation_time', float('nan')):8.1f} {r['activation_time_err']:8.1e} "
                      f"{r['max_phi_err']:8.1e} {r['peak_raft_viscosity_ratio_err']:8.1e}"
@@ -288,11 +290,11 @@ def format_table(rows, times) -> str:
 
 def format_timing(rows) -> str:
     """Where the wall time went, per run: seconds and share of the run's wall time per part."""
-    lines = [f"{'solver':11s} {'cells':>6s} {'wall[s]':>8s}  parts: seconds (share of wall)"]
+    lines = [f"{'solver':11s} {'cells':>6s} {'wall[s]':>8s} {'cpu[s]':>8s}  parts: seconds (share of wall)"]
     for r in rows:
         wall = r["wall"] or float("nan")
         parts = "  ".join(f"{k} {v:.2f} ({v / wall:.0%})" for k, v in r.get("timing", {}).items())
-        lines.append(f"{r['solver']:11s} {r['cells']:6d} {r['wall']:8.1f}  {parts}")
+        lines.append(f"{r['solver']:11s} {r['cells']:6d} {r['wall']:8.1f} {r.get('cpu', float('nan')):8.1f}  {parts}")
     return "\n".join(lines)
 
 
@@ -396,7 +398,7 @@ def compare_ensemble(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monoli
         rec = {"solver": solver, "cell_factor": hf, "tolerance_factor": tf, "cells": mesh.n_cells,
                "cell_size": sc.mesh.cell_size, "tolerance": sc.time.tolerance, "seed": seed,
                "reference": is_ref, "wall": run.wall_time, "steps": run.steps, "iterations": run.iterations,
-               "status": run.status}
+               "status": run.status, "cpu": run.cpu_time}
         if is_ref:
             refs[seed] = summary
         for name in observables:
@@ -424,7 +426,8 @@ def aggregate_ensemble(records, observables=ENSEMBLE_OBSERVABLES):
         row = {"solver": solver, "cell_factor": hf, "tolerance_factor": tf, "reference": is_ref,
                "cells": group[0]["cells"], "cell_size": group[0]["cell_size"], "tolerance": group[0]["tolerance"],
                "runs": len(group), "completed": len(ok),
-               "wall": mean_confidence_interval([r["wall"] for r in ok])}
+               "wall": mean_confidence_interval([r["wall"] for r in ok]),
+               "cpu": mean_confidence_interval([r.get("cpu", math.nan) for r in ok])}
         for name in observables:
             row[name] = mean_confidence_interval([r[name] for r in ok])
             row[f"{name}_err"] = mean_confidence_interval([r[f"{name}_err"] for r in ok])
@@ -518,13 +521,14 @@ def _pm(pair, fmt) -> str:
 def format_ensemble_table(rows, observables=ENSEMBLE_OBSERVABLES) -> str:
     """The ensemble table: per solver and rung the wall time and every observable with its error,
     each as mean ± 95 % CI over the seeds."""
-    head = f"{'solver':11s} {'rung':>9s} {'cells':>6s} {'tol':>8s} {'n':>5s} {'wall[s]':>12s}" + "".join(
+    head = f"{'solver':11s} {'rung':>9s} {'cells':>6s} {'tol':>8s} {'n':>5s} {'wall[s]':>12s} {'cpu[s]':>12s}" + "".join(
         f" {name:>22s} {'err':>16s}" for name in observables)
     lines = [head]
     for r in rows:
         rung = "reference" if r["reference"] else f"{r['cell_factor']:g}:{r['tolerance_factor']:g}"
         lines.append(f"{r['solver']:11s} {rung:>9s} {r['cells']:6d} {r['tolerance']:8.1e} "
-                     f"{r['completed']:>2d}/{r['runs']:<2d} {_pm(r['wall'], '.1f'):>12s}" + "".join(
+                     f"{r['completed']:>2d}/{r['runs']:<2d} {_pm(r['wall'], '.1f'):>12s} "
+                     f"{_pm(r.get('cpu', (math.nan, math.nan)), '.1f'):>12s}" + "".join(
                          f" {_pm(r[name], '.4g'):>22s} {_pm(r[f'{name}_err'], '.1e') if not r['reference'] else '':>16s}"
                          for name in observables))
     return "\n".join(lines)

@@ -72,6 +72,7 @@ def series_summary(series, scene) -> dict:
 
 # ------------------------------------------------------------------ well-mixed
 def _well_mixed_session(scene, run: RunDirectory, wall0: float) -> dict:
+    cpu0 = time.process_time()
     model = scene.scene.model
     extra = _run_well_mixed(scene, run)
     series = read_timeseries(run.timeseries_path)
@@ -80,6 +81,7 @@ def _well_mixed_session(scene, run: RunDirectory, wall0: float) -> dict:
         from .plots import plot_timeseries
         plot_timeseries(run.timeseries_path, run.figures_dir / "timeseries.png", title=scene.scene.name)
     summary["wall_time_s"] = time.perf_counter() - wall0
+    summary["cpu_time_s"] = time.process_time() - cpu0
     run.finish(summary["wall_time_s"], "completed", "", summary=summary)
     return summary
 
@@ -123,6 +125,8 @@ class Simulation:
         self.stepper = None
         self.controller = None
         self.t_wall0 = time.perf_counter()
+        #: CPU time of this process at the start of the session (``cpu_time_s`` of the summary)
+        self.t_cpu0 = time.process_time()
         self._last_log = self.t_wall0
         self.timing = {"species+mechanics": 0.0, "observe": 0.0, "write": 0.0}
         self.rejected_since_last = 0
@@ -465,7 +469,8 @@ class Simulation:
         wall = time.perf_counter() - self.t_wall0
         summary = {"model": self.scene.scene.model, "cells": self.mesh.n_cells, "steps": self.accepted,
                    "rejected": self.rejected, "growth_limited_steps": self.limited_steps,
-                   "sweeps_per_step": self.sweeps_total / max(self.accepted, 1), "wall_time_s": wall}
+                   "sweeps_per_step": self.sweeps_total / max(self.accepted, 1), "wall_time_s": wall,
+                   "cpu_time_s": time.process_time() - self.t_cpu0}
         summary.update({f"time_{k}_s": v for k, v in self.timing.items()})
         if self.stepper is not None:
             summary.update({f"time_{k}_s": v for k, v in self.stepper.timing.items()})

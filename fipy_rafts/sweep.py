@@ -69,7 +69,7 @@ WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_
 RESUMABLE = ("interrupted", "running")
 #: summary columns that come before the study keys and after them, before the observables
 _LEADING = ("run",)
-_STATUS = ("status", "resumed", "wall_time_s")
+_STATUS = ("status", "resumed", "wall_time_s", "cpu_time_s")   # cpu_time_s: the run's summary (its process)
 _TRAILING = ("diagnosis", "folder")
 
 

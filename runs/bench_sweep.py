@@ -2,7 +2,7 @@
 
 Runs the study (default runs/studies/well-mixed-E.toml, 3 runs) into a fresh folder for each worker count,
 interleaved (1, 2, 1, 2, ...) so both see the same machine load, and prints per worker count the sweep's
-wall time (cluster start and stop included), the sum of the runs' own wall times, the driver's CPU time,
+wall time (cluster start and stop included), the sum of the runs' own wall and CPU times, the driver's CPU time,
 and the speed-up from 1 to 2 workers (a ratio of mean wall times on one machine).
 
     OMP_NUM_THREADS=1 python runs/bench_sweep.py                        # tiny study, 2 repetitions
@@ -41,17 +41,19 @@ def main():
                 result = run_study(study, out, workers=w, figure=False)
                 wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
                 runs = sum(r.wall_time_s for r in result.records)
+                run_cpu = sum(float(r.summary.get("cpu_time_s", float("nan"))) for r in result.records)
                 ok = result.count("completed")
-                rows[w].append((wall, runs, cpu, ok))
+                rows[w].append((wall, runs, cpu, ok, run_cpu))
     n = len(study.runs)
     print(f"study {study.name}: {n} runs, {args.repeat} repetitions, {os.cpu_count()} cores, "
           f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}")
     print(f"{'workers':>7} {'sweep wall [s]':>22} {'mean':>7} {'sum of run walls [s]':>21} "
-          f"{'driver CPU [s]':>15} {'completed':>9}")
+          f"{'sum of run CPUs [s]':>20} {'driver CPU [s]':>15} {'completed':>9}")
     for w, rs in rows.items():
         walls = " ".join(f"{r[0]:.1f}" for r in rs)
         print(f"{w:>7} {walls:>22} {statistics.mean(r[0] for r in rs):>7.1f} "
-              f"{statistics.mean(r[1] for r in rs):>21.1f} {statistics.mean(r[2] for r in rs):>15.2f} "
+              f"{statistics.mean(r[1] for r in rs):>21.1f} {statistics.mean(r[4] for r in rs):>20.1f} "
+              f"{statistics.mean(r[2] for r in rs):>15.2f} "
               f"{min(r[3] for r in rs):>6}/{n}")
     if 1 in rows and 2 in rows:
         ratio = statistics.mean(r[0] for r in rows[1]) / statistics.mean(r[0] for r in rows[2])

@@ -91,6 +91,7 @@ def test_ensemble_on_a_small_scene_runs_both_solvers_and_pairs_each_seed_with_it
                                reference_refinement=(0.7, 0.5), observables=names)
     assert len(records) == 2 * (1 + 2 * 2)
     assert all(r["status"] == "ok" for r in records)
+    assert all(0 < r["cpu"] and math.isfinite(r["wall"]) for r in records)      # CPU beside wall
     refs = {r["seed"]: r for r in records if r["reference"]}
     assert sorted(refs) == [1, 2]
     for r in records:
@@ -103,6 +104,7 @@ def test_ensemble_on_a_small_scene_runs_both_solvers_and_pairs_each_seed_with_it
     assert {(r["solver"], r["reference"]) for r in rows} == {("staggered", True), ("staggered", False),
                                                              ("monolithic", False)}
     assert all(r["completed"] == 2 for r in rows)
+    assert all(r["cpu"][0] > 0 for r in rows) and "cpu[s]" in format_ensemble_table(rows, observables=names)
     # finer rungs of the same solver are closer to the finer reference
     stag = {r["cell_factor"]: r["max_thickening_err"][0] for r in rows if r["solver"] == "staggered"
             and not r["reference"]}

@@ -51,8 +51,11 @@ def test_well_mixed_E_study_runs_and_each_run_equals_a_plain_run(tiny_sweep, tmp
     plain = run_scene(study.runs[1].scene, tmp_path / "plain")
     columns = list(rows[0])
     assert columns[:2] == ["run", "parameters.young_modulus"]
-    for col in ("seed", "status", "resumed", "wall_time_s", "diagnosis", "folder"):
+    for col in ("seed", "status", "resumed", "wall_time_s", "cpu_time_s", "diagnosis", "folder"):
         assert col in columns
+    # CPU time beside the wall time (the run's own, from its summary)
+    assert columns.index("cpu_time_s") == columns.index("wall_time_s") + 1
+    assert all(float(r["cpu_time_s"]) > 0 for r in rows)
     # every scalar observable run_scene returns is a column
     assert set(plain) <= set(columns)
     assert float(rows[1]["max_phi"]) == pytest.approx(plain["max_phi"], rel=1e-12)
