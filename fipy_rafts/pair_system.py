@@ -38,9 +38,23 @@ cells); SuperLU's own MMD on AᵀA + A took 58 ms and 6–7 s, ordering included
 (``runs/bench_species.py``, ``runs/bench_direct.py``).
 
 The matrix changes with every sweep (1/K_r, the convex curvature of f′ and the reaction rates are
-evaluated at the latest iterate), so a factorisation is reused only when the caller says the
-coefficients are unchanged (:meth:`PairSystem.solve` with ``reuse=True``): the stabilised scheme with
-constant mobility, K_r ≡ 1 and no reactions at a repeated step size (the generic Cahn–Hilliard mode).
+evaluated at the latest iterate), so a factorisation is reused as the exact inverse only when the
+caller says the coefficients are unchanged (:meth:`PairSystem.solve` with ``reuse=True``): the
+stabilised scheme with constant mobility, K_r ≡ 1 and no reactions at a repeated step size (the
+generic Cahn–Hilliard mode).
+
+Kept factors (:meth:`PairSystem.solve_from`): within one time step the matrices of successive
+coupling sweeps differ only in cell diagonals (1/K_r, f_c″, the rates) by the change of the iterate.
+The species solver keeps the factor K of its last factorised matrix per species and solves the new
+system A y = b from the current iterate x by corrections y ← y + K⁻¹(b − A y), at most
+:data:`KEPT_CORRECTIONS` of them, until ‖b − A y‖∞ ≤ :data:`KEPT_RESIDUAL` ‖b − A x‖∞ (or round-off,
+:data:`KEPT_FLOOR` ‖b‖∞); otherwise A is factorised (and kept) as before.  The answer is
+the solution of the same linear system to that relative residual, and the coupling sweeps converge
+to the same fixed point.  The species solver drops its kept factors at the end of each step (accept,
+reject, a new state or step size), so no factor outlives a step and a restart from a checkpoint
+repeats a step exactly.  (Kept across steps as well, with the kept matrices in the checkpoint, the
+first sweep of a step often refactorised after wasted corrections: no gain before the burst and 24 %
+more species CPU per step in it, 107 against 86 ms at 300–600 s of the reference scene, 2946 cells.)
 """
 from __future__ import annotations
 
@@ -60,6 +74,12 @@ __all__ = ["PairSystem", "PairCoefficients", "PairSolveError"]
 
 #: refined relative residual above which the diagonal-pivot factorisation is redone with pivoting
 REFINED_RESIDUAL_LIMIT = 1e-10
+#: a solve with a kept factor must reduce the residual of the current iterate by this factor ...
+KEPT_RESIDUAL = 1e-3
+#: ... within this many corrections, else the matrix is factorised
+KEPT_CORRECTIONS = 3
+#: residual ‖b − A y‖∞/‖b‖∞ at which a kept-factor solve counts as exact (round-off of a fresh factorisation)
+KEPT_FLOOR = 1e-14
 
 
 class PairSolveError(RuntimeError):
@@ -144,6 +164,11 @@ class PairSystem:
         #: the factorisation (the matrix is already in its fill-reducing order: "natural")
         self.direct = DirectSolver("natural", backend=backend, diag_pivot_thresh=0.0, refine=1)
         self._pivoting = DirectSolver("natural", backend="superlu", diag_pivot_thresh=0.1, refine=1)
+        self._backend = backend
+        #: per slot (a species): its DirectSolver and whether its factor may be used (solve_from)
+        self._kept = {}
+        #: kept-factor solves: "kept" (answered by corrections), "factorized", "corrections"
+        self.kept_stats = {"kept": 0, "factorized": 0, "corrections": 0}
 
     # ------------------------------------------------------------ assembly
     def face_sums(self, face_values):
@@ -195,6 +220,63 @@ class PairSystem:
             self.factor_seconds += time.perf_counter() - t0
         x = x[self.iperm]
         return x[0::2], x[1::2]
+
+    def solve_from(self, A, b, n, psi, slot):
+        """Solve A y = b (solve order) starting from the iterate (n, ψ) with the kept factor of
+        ``slot`` (module docstring, "Kept factors"); factorises A, and keeps it, when there is no
+        kept factor or it does not reach :data:`KEPT_RESIDUAL` in :data:`KEPT_CORRECTIONS`
+        corrections.  Returns (n, ψ) cell arrays."""
+        t0 = time.perf_counter()
+        entry = self._kept.get(slot)
+        try:
+            if entry is not None and entry[1]:
+                direct = entry[0]
+                x = np.empty(self.size)
+                x[0::2], x[1::2] = n, psi
+                y = x[self.perm]
+                r = b - A @ y
+                r0 = np.max(np.abs(r))
+                target = max(KEPT_RESIDUAL * r0, KEPT_FLOOR * (np.max(np.abs(b)) + 1e-300))
+                for _ in range(KEPT_CORRECTIONS):
+                    if not np.max(np.abs(r)) > target:
+                        break
+                    y = y + direct._apply(r)
+                    self.kept_stats["corrections"] += 1
+                    r = b - A @ y
+                if np.all(np.isfinite(y)) and not np.max(np.abs(r)) > target:
+                    self.kept_stats["kept"] += 1
+                    y = y[self.iperm]
+                    return y[0::2], y[1::2]
+            if entry is None:
+                entry = [DirectSolver("natural", backend=self._backend, diag_pivot_thresh=0.0, refine=1), False]
+                self._kept[slot] = entry
+            entry[1] = False
+            direct = entry[0]
+            direct.factorize(A)
+            x = direct.solve(b)
+            r = np.max(np.abs(b - A @ x))
+            scale = np.max(np.abs(b)) + 1e-300
+            if r > REFINED_RESIDUAL_LIMIT * scale:
+                log.debug("pair solve: refined residual %.2e with diagonal pivots; refactorising with "
+                          "threshold pivoting", r / scale)
+                x = self._pivoting.factorize(A).solve(b)
+            else:
+                entry[1] = True
+            self.kept_stats["factorized"] += 1
+        except DirectSolverError as exc:
+            if entry is not None:
+                entry[1] = False
+            raise PairSolveError(f"the (n, psi) direct solve failed: {exc}") from None
+        finally:
+            self.factor_seconds += time.perf_counter() - t0
+        x = x[self.iperm]
+        return x[0::2], x[1::2]
+
+    def drop_kept(self, slot=None):
+        """Forget the kept factor of ``slot`` (None: of every slot); the solvers and their analysis stay."""
+        for key, entry in self._kept.items():
+            if slot is None or key == slot:
+                entry[1] = False
 
     # ------------------------------------------------------------ comparisons
     def to_fipy_order(self, A, b):

@@ -220,7 +220,7 @@ class _Pair:
     """
 
     def __init__(self, n, well: DoubleWell, gradient, mobility, mobility_law, scheme, stabilization,
-                 solver, theta=1.0, system=None, assembly="fast"):
+                 solver, theta=1.0, system=None, assembly="fast", kept_factor=False):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)}")
         if mobility_law not in ("constant", "degenerate"):
@@ -257,6 +257,10 @@ class _Pair:
             if self.stabilization < 0:
                 raise ValueError("stabilization: must be >= 0")
         self.coefficients = None
+        #: solve the sweeps of a step from the kept factor of the previous sweep
+        #: (:meth:`PairSystem.solve_from`); dropped at accept, reject, a new state and a new step size
+        self.kept_factor = bool(kept_factor) and assembly == "fast"
+        self._kept_key = None
         self._build_fipy_equation(fmesh, th)
 
     def _build_fipy_equation(self, fmesh, th):
@@ -311,6 +315,9 @@ class _Pair:
         # consistent at convergence of the coupling iterations (n = n_k)
         fs = self.fixed_stress
         nc = n.shape[0]
+        if self.kept_factor and self._kept_key != (bdf.order, bdf.a0, bdf.dt):
+            self.system.drop_kept(self.name)
+            self._kept_key = (bdf.order, bdf.a0, bdf.dt)
         rhs_n = self.source + self.explicit
         if bdf.order == 2:
             # a0 (n − n_old)/Δt − a2 (n_old − n_older)/Δt = (a0 n + a1 n_old + a2 n_older)/Δt
@@ -370,7 +377,10 @@ class _Pair:
             A, b = self.system.assemble(self.pair_coefficients())
             t1 = time.perf_counter()
             try:
-                n_new, psi_new = self.system.solve(A, b)
+                if self.kept_factor:
+                    n_new, psi_new = self.system.solve_from(A, b, before, np.asarray(self.psi.value), self.name)
+                else:
+                    n_new, psi_new = self.system.solve(A, b)
             except PairSolveError as exc:
                 raise SolverFailure(f"species {self.name}: {exc}") from None
             solve = time.perf_counter() - t1
@@ -393,16 +403,24 @@ class _Pair:
         if bdf.order == 2 and self.older is not None:
             self.n.setValue(bdf.extrapolate(np.asarray(self.n.old.value), self.older))
 
+    def drop_kept_factor(self):
+        if self.kept_factor:
+            self.system.drop_kept(self.name)
+            self._kept_key = None
+
     def accept(self):
+        self.drop_kept_factor()
         self.older = np.array(self.n.old.value)
         self.n.updateOld()
         self.psi_accepted = np.array(self.psi.value)
 
     def reject(self):
+        self.drop_kept_factor()
         self.n.setValue(self.n.old.value)
         self.psi.setValue(self.psi_accepted)
 
     def set_value(self, value, psi=None, older=None):
+        self.drop_kept_factor()
         self.n.setValue(value)
         self.n.updateOld()
         if psi is not None:
@@ -460,6 +478,11 @@ class SpeciesSolver:
         θ of the transport/kinetics time levels (1: backward Euler, default; 1/2: trapezoidal).
     alpha0, phi0 : float or cell array
         α_ξ and φ at the initial time (α0 enters only the θ < 1 old-time part; φ0 the initial ψ).
+    factor_reuse : bool
+        Fast assembly: the sweeps of a step after the first solve from the kept factor of the
+        species' last factorisation (:meth:`fipy_rafts.pair_system.PairSystem.solve_from`, to a
+        residual 1e-3 of the current iterate's, else a new factorisation); kept within a step only,
+        so a checkpoint (always between steps) needs nothing of it.
 
     Notes
     -----
@@ -471,7 +494,7 @@ class SpeciesSolver:
     def __init__(self, mesh, physics, *, xi0, zeta0, include_zeta=None, linear_solver="lu",
                  scheme="convex-split", stabilization=None, reference=None, kr_reference=None,
                  reactions=True, mobility_law=None, solver_tolerance=1e-12, theta=1.0, alpha0=0.0,
-                 phi0=1.0, assembly="fast"):
+                 phi0=1.0, assembly="fast", factor_reuse=True):
         self.mesh = mesh
         self.fmesh = fm = _fipy_mesh(mesh)
         self.physics = p = physics
@@ -507,13 +530,14 @@ class SpeciesSolver:
         self.assembly = assembly
         system = PairSystem(fm) if assembly == "fast" else None
         self._xi_pair = _Pair(xi, self.well, self.gradient, p.mobility_xi, law, scheme, stabilization,
-                              make_linear_solver(linear_solver, solver_tolerance), self.theta, system, assembly)
+                              make_linear_solver(linear_solver, solver_tolerance), self.theta, system, assembly,
+                              kept_factor=factor_reuse)
         self._zeta_pair = None
         self._zeta_fixed = zeta
         if self.include_zeta:
             self._zeta_pair = _Pair(zeta, self.well, self.gradient, p.mobility_zeta, law, scheme,
                                     stabilization, make_linear_solver(linear_solver, solver_tolerance),
-                                    self.theta, system, assembly)
+                                    self.theta, system, assembly, kept_factor=factor_reuse)
         self._initialise_psi()
         self._update_explicit()
 

@@ -101,6 +101,8 @@ def install(prof):
     S, M, D = species.SpeciesSolver, mechanics.MechanicsSolver, sparse_direct.DirectSolver
     prof.wrap(S, "solve_step", "species assembly")
     prof.wrap(pair_system.PairSystem, "solve", "species solve")
+    if hasattr(pair_system.PairSystem, "solve_from"):
+        prof.wrap(pair_system.PairSystem, "solve_from", "species solve")
     prof.wrap(D, "factorize", lambda p: f"{p.context() or 'species'} factor")
     prof.wrap(D, "solve", lambda p: f"{p.context() or 'species'} solve")
     prof.wrap(M, "solve", "mechanics other")
@@ -118,11 +120,18 @@ def install(prof):
 
 
 #: the speed levers of issue 19, each switched off by ``--off NAME`` (A/B runs in one code)
-LEVERS = ()
+LEVERS = ("species-kept-factor",)
 
 
 def switch_off(levers):
     """Run with the named levers off (the code before each change)."""
+    def without(cls, **off):
+        def make(*args, **kwargs):
+            return cls(*args, **{**kwargs, **off})
+        return make
+
+    if "species-kept-factor" in levers:
+        simulation.SpeciesSolver = without(species.SpeciesSolver, factor_reuse=False)
 
 
 def run(scene_path, overrides, windows, verbose=False):
@@ -146,8 +155,9 @@ def run(scene_path, overrides, windows, verbose=False):
 
         def sync_counts():
             prof_counts["mech factorizations"] = mech_direct.stats["factorizations"] if mech_direct else 0
-            prof_counts["species factorizations"] = (pair_direct.direct.stats["factorizations"]
-                                                     + pair_direct._pivoting.stats["factorizations"])
+            prof_counts["species factorizations"] = (
+                pair_direct.direct.stats["factorizations"] + pair_direct._pivoting.stats["factorizations"]
+                + sum(entry[0].stats["factorizations"] for entry in getattr(pair_direct, "_kept", {}).values()))
 
         k = 1
         marks.append((0.0, sim.accepted, time.perf_counter(), time.process_time(), prof.snapshot()))

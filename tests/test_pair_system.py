@@ -123,3 +123,39 @@ def test_coupled_run_is_unchanged_by_the_fast_assembly():
     tol = scene.solver.coupling_tolerance
     for name in ("xi", "zeta", "phi"):
         assert np.max(np.abs(fields["fast"][name] - fields["fipy"][name])) < 1e-3 * tol
+
+
+def test_kept_factor_solves_a_nearby_system_or_factorises(disk):
+    # solve_from: a kept factor answers a system with nearby diagonals by corrections (to 1e-3 of the
+    # start's residual), a far one (another step size) is factorised; drop_kept forgets the factor
+    from fipy_rafts.pair_system import KEPT_RESIDUAL
+    system = PairSystem(disk.fipy)
+    n = disk.n_cells
+    rng = np.random.default_rng(7)
+
+    def matrix(curvature, dt=1e-2):
+        c = PairCoefficients(n_diagonal=np.full(n, 1.0 / dt), face_mobility=70.0, psi_diagonal=np.ones(n),
+                             n_coefficient=curvature, gradient=0.1, rhs_n=np.zeros(n), rhs_psi=np.zeros(n))
+        return system.assemble(c)[0]
+
+    k0 = 15 * rng.random(n)
+    x = rng.standard_normal(2 * n)
+    A0 = matrix(k0)
+    system.solve_from(A0, A0 @ x, np.zeros(n), np.zeros(n), "xi")
+    assert system.kept_stats == {"kept": 0, "factorized": 1, "corrections": 0}
+    A1 = matrix(k0 * (1 + 0.01 * rng.random(n)))          # the next sweep: diagonals moved by 1 %
+    b1 = A1 @ x
+    start = x[system.iperm] + 1e-2 * rng.standard_normal(2 * n)
+    n1, psi1 = system.solve_from(A1, b1, start[0::2], start[1::2], "xi")
+    assert system.kept_stats["kept"] == 1 and system.kept_stats["factorized"] == 1
+    y = np.empty(2 * n)
+    y[0::2], y[1::2] = n1, psi1
+    r0 = np.max(np.abs(b1 - A1 @ start[system.perm]))
+    assert np.max(np.abs(b1 - A1 @ y[system.perm])) <= KEPT_RESIDUAL * r0
+    A2 = matrix(k0, dt=1e-4)                                 # far: factorised, exact to round-off
+    n2, _ = system.solve_from(A2, A2 @ x, n1, psi1, "xi")
+    assert system.kept_stats["factorized"] == 2
+    np.testing.assert_allclose(n2, x[system.iperm][0::2], rtol=0, atol=1e-9 * np.abs(x).max())
+    system.drop_kept("xi")
+    system.solve_from(A2, A2 @ x, n2, n2, "xi")
+    assert system.kept_stats["factorized"] == 3
