@@ -111,7 +111,10 @@ discarded, the Jacobian is factorised at x and an exact damped Newton step is
 taken.  An accepted reused step also drops the kept factor when more than
 :data:`REUSE_MAX_REMAINING` steps would still be needed at its observed
 contraction (a count, so the iteration path does not depend on the machine's
-load).  The stopping test is the same ‖R‖ ≤ tol · S,
+load).  With ``factor_across_steps`` the factor also outlives the time step (the stepper's
+:meth:`MechanicsSolver.drop_kept_factor` keeps it), and the owner checkpoints its linearisation point
+and loads (:meth:`MechanicsSolver.kept_state`), from which a restart rebuilds the same factor.
+The stopping test is the same ‖R‖ ≤ tol · S,
 so a converged result is the same discrete solution as with exact Newton (to
 the tolerance); a rejected reuse costs one residual evaluation and one solve.
 Partial solves (``solve(..., max_iterations=k, require_convergence=False)``)
@@ -347,13 +350,18 @@ class MechanicsSolver:
         of step (elastic or viscous).  LU only.
     reuse_contraction : float
         θ in (0, 1): the residual reduction a reused-factor step must reach.
+    factor_across_steps : bool
+        With ``jacobian_reuse``: :meth:`drop_kept_factor` (the stepper's end of a step) keeps the
+        factor, so the next time step starts with it.  The owner must then checkpoint
+        :meth:`kept_state` and restore it with :meth:`set_kept_state` (the factor is rebuilt from
+        its linearisation point and loads, bit for bit), or a resumed run would differ.
     """
 
     def __init__(self, mesh, *, shear_modulus, outer_pressure=0.0, viscosity_law=None, radius=None,
                  tolerance=1e-8, max_iterations=20, body_force=None, boundary_traction=None,
                  linear_solver="auto", ordering="nd", krylov_refactor=12, continuation=True,
                  coefficient_interpolation="linear", direct_backend="auto", jacobian_reuse=False,
-                 reuse_contraction=0.5):
+                 reuse_contraction=0.5, factor_across_steps=False):
         self.mesh = mesh
         fmesh = getattr(mesh, "fipy", mesh)
         self.geo: FVGeometry = fv_geometry(fmesh)
@@ -432,6 +440,8 @@ class MechanicsSolver:
         self._direct = {}
         self._perm = None
         self._kept = None          # (key, _BorderedLU) of the last exact Jacobian (jacobian_reuse)
+        self._kept_point = None    # (x, _Loads) at which that Jacobian was factorised
+        self.factor_across_steps = bool(factor_across_steps) and self.jacobian_reuse
         self._pre, self._pre_key, self._pre_stale = None, None, False
 
     # ------------------------------------------------------------------ pieces
@@ -650,9 +660,43 @@ class MechanicsSolver:
         timings["factorizations"] += 1
         return lu
 
-    def drop_kept_factor(self):
-        """Forget the kept Jacobian factor (modified Newton starts from a fresh Jacobian)."""
-        self._kept = None
+    def drop_kept_factor(self, force=False):
+        """Forget the kept Jacobian factor (modified Newton starts from a fresh Jacobian); with
+        ``factor_across_steps`` only when ``force``."""
+        if force or not self.factor_across_steps:
+            self._kept = None
+
+    def kept_state(self) -> dict:
+        """What rebuilds the kept factor (:meth:`set_kept_state`): its linearisation point ``x`` and
+        loads (face W, K_r |f|, the rate's dt and F_old; ``viscous`` 0/1); empty without a kept factor."""
+        if self._kept is None or self._kept_point is None:
+            return {}
+        x, loads = self._kept_point
+        out = {"x": np.array(x), "Wf": np.array(loads.Wf), "scale": np.array(loads.scale),
+               "viscous": np.array(float(loads.dt is not None))}
+        if loads.dt is not None:
+            out.update(dt=np.array(float(loads.dt)), F_old=np.array(loads.F_old))
+        return out
+
+    def set_kept_state(self, state: dict):
+        """Rebuild the kept factor of :meth:`kept_state` (the same matrix, so the same factor); an
+        empty dict drops it."""
+        self._kept = self._kept_point = None
+        if not state or "x" not in state:
+            return
+        viscous = bool(float(state["viscous"]))
+        loads = _Loads(np.array(state["Wf"], dtype=float), np.array(state["scale"], dtype=float),
+                       float(state["dt"]) if viscous else None,
+                       np.array(state["F_old"], dtype=float) if viscous else None)
+        x = np.array(state["x"], dtype=float)
+        r, info = self._evaluate(x, loads, True)
+        if r is None:
+            raise MechanicsError("kept factor: its linearisation point has J0 <= 0 on some face", fatal=True)
+        timings = {"assembly": 0.0, "factor": 0.0, "solve": 0.0, "factorizations": 0}
+        # the same multi-column solve as in Newton (the Newton step's column, here zero, beside E and Cᵀ)
+        lu = self._bordered(info, "full", timings, rhs=np.zeros_like(r))
+        self._kept = (self._reuse_key(loads.dt), lu)
+        self._kept_point = (x, loads)
 
     def _reuse_key(self, dt):
         """Kept factors are reused for the same law, moduli and kind of step (elastic or viscous)."""
@@ -788,6 +832,8 @@ class MechanicsSolver:
                 _, info = evaluate(x, True)
             try:
                 dx = self._linear_solve(info, r, norm, timings)
+                if self.jacobian_reuse:
+                    self._kept_point = (x.copy(), loads)
             except RuntimeError as exc:
                 raise MechanicsError(f"singular Jacobian at iteration {it} ({exc})", history) from exc
             if not np.all(np.isfinite(dx)):

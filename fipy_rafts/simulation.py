@@ -173,7 +173,8 @@ class Simulation:
                                         viscosity_law=self.law,
                                         radius=None, tolerance=sc.solver.newton_tolerance,
                                         max_iterations=sc.solver.newton_max_iterations,
-                                        jacobian_reuse=sc.solver.mechanics_newton != "exact")
+                                        jacobian_reuse=sc.solver.mechanics_newton != "exact",
+                                        factor_across_steps=True)
         else:
             log.info("local-linear mechanics: phi = 1 + W/(4G), no mechanics solve")
         if mode != "none" and sc.solver.fixed_stress:
@@ -228,7 +229,8 @@ class Simulation:
     # ---------------------------------------------------------- checkpoints
     def _capture(self):
         """Keep the state of the last accepted, written step: everything the rest of the run
-        depends on (fields, multistep and accelerator history, step sizes, counters, schedules).
+        depends on (fields, multistep and accelerator history, the mechanics' kept Jacobian factor
+        as its linearisation point and loads, step sizes, counters, schedules).
 
         Called at the end of :meth:`write`, so :meth:`checkpoint` never sees a step in progress:
         an interrupt anywhere in the next step (or in this one before its row is written)
@@ -240,6 +242,10 @@ class Simulation:
         state = {f"species_{k}": np.array(v) for k, v in self.species.state().items()}
         state.update({f"stepper_{k}": np.array(v) for k, v in self.stepper.get_state().items()})
         state.update({f"accelerator_{k}": np.array(v) for k, v in self.stepper.accelerator.state().items()})
+        mechanics = self.stepper.mechanics
+        if mechanics is not None and hasattr(mechanics, "kept_state"):
+            # the modified Newton's factor kept across steps: its linearisation point and loads
+            state.update({f"mechanics_kept_{k}": v for k, v in mechanics.kept_state().items()})
         controller = self.controller.get_state()
         arrays = {k: v for k, v in controller.items() if isinstance(v, np.ndarray)}
         state.update({f"controller_{k}": np.array(v) for k, v in arrays.items()})
@@ -296,6 +302,9 @@ class Simulation:
         self.species.set_state(part("species_"))
         self.stepper.set_state(part("stepper_"))
         self.stepper.accelerator.set_state(part("accelerator_"))
+        mechanics = self.stepper.mechanics
+        if mechanics is not None and hasattr(mechanics, "set_kept_state"):
+            mechanics.set_kept_state(part("mechanics_kept_"))
         m = ck.metadata
         controller = part("controller_")
         controller.update(m["controller"])

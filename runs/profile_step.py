@@ -120,7 +120,7 @@ def install(prof):
 
 
 #: the speed levers of issue 19, each switched off by ``--off NAME`` (A/B runs in one code)
-LEVERS = ("species-kept-factor",)
+LEVERS = ("species-kept-factor", "mechanics-kept-factor")
 
 
 def switch_off(levers):
@@ -132,6 +132,8 @@ def switch_off(levers):
 
     if "species-kept-factor" in levers:
         simulation.SpeciesSolver = without(species.SpeciesSolver, factor_reuse=False)
+    if "mechanics-kept-factor" in levers:
+        simulation.MechanicsSolver = without(mechanics.MechanicsSolver, factor_across_steps=False)
 
 
 def run(scene_path, overrides, windows, verbose=False):

@@ -60,8 +60,10 @@ def scene_path(tmp_path_factory):
 
 
 def test_resume_with_the_modified_mechanics_newton(tmp_path, monkeypatch):
-    # the modified Newton keeps its Jacobian factor within a step only (it would otherwise be solver
-    # state outside the checkpoint: a resumed run then differed by 2e-10 and in its iteration counts)
+    # the modified Newton keeps its Jacobian factor across steps: the checkpoint holds its
+    # linearisation point and loads (without them a resumed run differed by 2e-10 and in its
+    # iteration counts), and the resumed run rebuilds the same factor; the species keep theirs
+    # within a step only
     path = tmp_path / "modified.toml"
     path.write_text(SCENE.replace('mechanics_newton = "exact"', 'mechanics_newton = "modified"'))
     reference = (tmp_path / "reference", run_scene(load_scene(path), tmp_path / "reference"))
@@ -70,6 +72,10 @@ def test_resume_with_the_modified_mechanics_newton(tmp_path, monkeypatch):
         raise_signal_on_call(m, StaggeredStepper, "accept", 5, signal.SIGINT)
         with pytest.raises(Interrupted):
             run_scene(load_scene(path), folder)
+    with np.load(folder / "checkpoint.npz") as ck:      # the kept states are not empty at the interrupt
+        for name in ("mechanics_kept_x",):
+            kept = [k for k in ck.files if k.endswith(name)]
+            assert kept and ck[kept[0]].size > 0 and np.any(ck[kept[0]] != 0), name
     run_scene(load_scene(path), folder, restart=True)
     assert_same_run(folder, reference, ["interrupted", "completed"])
 
