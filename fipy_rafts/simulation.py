@@ -74,6 +74,7 @@ def series_summary(series, scene) -> dict:
 
 # ------------------------------------------------------------------ well-mixed
 def _well_mixed_session(scene, run: RunDirectory, wall0: float) -> dict:
+    cpu0 = time.process_time()
     model = scene.scene.model
     extra = _run_well_mixed(scene, run)
     series = read_timeseries(run.timeseries_path)
@@ -82,6 +83,7 @@ def _well_mixed_session(scene, run: RunDirectory, wall0: float) -> dict:
         from .plots import plot_timeseries
         plot_timeseries(run.timeseries_path, run.figures_dir / "timeseries.png", title=scene.scene.name)
     summary["wall_time_s"] = time.perf_counter() - wall0
+    summary["cpu_time_s"] = time.process_time() - cpu0
     run.finish(summary["wall_time_s"], "completed", "", summary=summary)
     return summary
 
@@ -125,6 +127,8 @@ class Simulation:
         self.stepper = None
         self.controller = None
         self.t_wall0 = time.perf_counter()
+        #: CPU time of this process at the start of the session (``cpu_time_s`` of the summary)
+        self.t_cpu0 = time.process_time()
         self._last_log = self.t_wall0
         self.timing = {"species+mechanics": 0.0, "observe": 0.0, "write": 0.0}
         self.rejected_since_last = 0
@@ -171,7 +175,8 @@ class Simulation:
                                         viscosity_law=self.law,
                                         radius=None, tolerance=sc.solver.newton_tolerance,
                                         max_iterations=sc.solver.newton_max_iterations,
-                                        jacobian_reuse=sc.solver.mechanics_newton != "exact")
+                                        jacobian_reuse=sc.solver.mechanics_newton != "exact",
+                                        factor_across_steps=True)
         else:
             log.info("local-linear mechanics: phi = 1 + W/(4G), no mechanics solve")
         if mode != "none" and sc.solver.fixed_stress:
@@ -222,7 +227,8 @@ class Simulation:
     # ---------------------------------------------------------- checkpoints
     def _capture(self):
         """Keep the state of the last accepted, written step: everything the rest of the run
-        depends on (fields, multistep and accelerator history, step sizes, counters, schedules).
+        depends on (fields, multistep and accelerator history, the mechanics' kept Jacobian factor
+        as its linearisation point and loads, step sizes, counters, schedules).
 
         Called at the end of :meth:`write`, so :meth:`checkpoint` never sees a step in progress:
         an interrupt anywhere in the next step (or in this one before its row is written)
@@ -234,6 +240,10 @@ class Simulation:
         state = {f"species_{k}": np.array(v) for k, v in self.species.state().items()}
         state.update({f"stepper_{k}": np.array(v) for k, v in self.stepper.get_state().items()})
         state.update({f"accelerator_{k}": np.array(v) for k, v in self.stepper.accelerator.state().items()})
+        mechanics = self.stepper.mechanics
+        if mechanics is not None and hasattr(mechanics, "kept_state"):
+            # the modified Newton's factor kept across steps: its linearisation point and loads
+            state.update({f"mechanics_kept_{k}": v for k, v in mechanics.kept_state().items()})
         controller = self.controller.get_state()
         arrays = {k: v for k, v in controller.items() if isinstance(v, np.ndarray)}
         state.update({f"controller_{k}": np.array(v) for k, v in arrays.items()})
@@ -290,6 +300,9 @@ class Simulation:
         self.species.set_state(part("species_"))
         self.stepper.set_state(part("stepper_"))
         self.stepper.accelerator.set_state(part("accelerator_"))
+        mechanics = self.stepper.mechanics
+        if mechanics is not None and hasattr(mechanics, "set_kept_state"):
+            mechanics.set_kept_state(part("mechanics_kept_"))
         m = ck.metadata
         controller = part("controller_")
         controller.update(m["controller"])
@@ -481,7 +494,8 @@ class Simulation:
         wall = time.perf_counter() - self.t_wall0
         summary = {"model": self.scene.scene.model, "cells": self.mesh.n_cells, "steps": self.accepted,
                    "rejected": self.rejected, "growth_limited_steps": self.limited_steps,
-                   "sweeps_per_step": self.sweeps_total / max(self.accepted, 1), "wall_time_s": wall}
+                   "sweeps_per_step": self.sweeps_total / max(self.accepted, 1), "wall_time_s": wall,
+                   "cpu_time_s": time.process_time() - self.t_cpu0}
         summary.update({f"time_{k}_s": v for k, v in self.timing.items()})
         if self.stepper is not None:
             summary.update({f"time_{k}_s": v for k, v in self.stepper.timing.items()})
