@@ -42,7 +42,7 @@ from .observables import TimeSeriesSummary, cell_adjacency, state_observables
 from .statistics import mean_confidence_interval
 from .output import atomic_path
 from .simulation import RunStopped, Simulation, series_summary
-from .stepper import StepStop
+from .step_control import StepStop
 
 log = logging.getLogger(__name__)
 

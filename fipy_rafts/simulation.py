@@ -3,7 +3,7 @@
 :func:`run_scene` dispatches on ``scene.scene.model``: ``"well-mixed"`` runs
 the 0D model (:mod:`fipy_rafts.wellmixed`); ``"full"``, ``"species"`` and
 ``"mechanics"`` build a :class:`Simulation` around the staggered stepper
-(:mod:`fipy_rafts.stepper`).  Every run folder (:class:`output.RunDirectory`)
+(:mod:`fipy_rafts.staggered`).  Every run folder (:class:`output.RunDirectory`)
 gets the resolved scene, provenance, ``timeseries.csv`` (same columns for
 every model), snapshots, a checkpoint and figures.
 """
@@ -27,7 +27,7 @@ from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolde
 from .species import SpeciesSolver, initial_cell_xi
 from .stability import GrowthRateLimit, check_rest_state, rest_phi_and_creep_time
 from .step_control import StepController, StepStop
-from .stepper import StaggeredStepper
+from .staggered import StaggeredStepper
 from .kinetics import local_stretch_coefficient
 from .viscosity import make_law
 from .wellmixed import solve_well_mixed
@@ -471,7 +471,7 @@ class Simulation:
 
     # ---------------------------------------------------------- whole run
     def evolve(self):
-        """Run to ``time.end``: the stepper's :meth:`~fipy_rafts.stepper.StaggeredStepper.advance` under
+        """Run to ``time.end``: the stepper's :meth:`~fipy_rafts.staggered.StaggeredStepper.advance` under
         the controller, hitting the snapshot times, observing and writing after every accepted step."""
         if self.done:
             return

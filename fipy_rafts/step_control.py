@@ -2,7 +2,7 @@ r"""Adaptive step control, separate from the solvers it drives (model guide §11
 
 A solver provides one trial step and its commit/undo (the protocol in :class:`StepController`); the
 controller decides the step sizes, accepts or rejects, and keeps the accepted history.  The same
-controller drives the staggered stepper (:mod:`fipy_rafts.stepper`), the monolithic baseline
+controller drives the staggered stepper (:mod:`fipy_rafts.staggered`), the monolithic baseline
 (:mod:`fipy_rafts.baseline`) and the generic Cahn–Hilliard solver (:class:`fipy_rafts.cahn_hilliard.CahnHilliard`):
 
     controller = StepController.from_scene(scene, weights=areas)

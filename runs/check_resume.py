@@ -24,7 +24,7 @@ from fipy_rafts.observables import TIME_SERIES_COLUMNS
 from fipy_rafts.output import read_timeseries
 from fipy_rafts.scene import load_scene
 from fipy_rafts.simulation import run_scene
-from fipy_rafts.stepper import StaggeredStepper
+from fipy_rafts.staggered import StaggeredStepper
 
 TESTS = Path(__file__).resolve().parents[1] / "tests"
 

@@ -15,7 +15,7 @@ from fipy_rafts.baseline import LinearSolverOptions, MonolithicSolver, homogeneo
 from fipy_rafts.compare import run_monolithic
 from fipy_rafts.mesh import MeshSpec, build_mesh
 from fipy_rafts.scene import scene_from_dict
-from fipy_rafts.stepper import StepFailure, StepStop
+from fipy_rafts.step_control import StepFailure, StepStop
 
 
 @pytest.fixture(scope="module")

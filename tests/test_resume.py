@@ -22,7 +22,7 @@ from fipy_rafts.output import TimeSeriesWriter
 from fipy_rafts.scene import load_scene
 from fipy_rafts.simulation import run_scene
 from fipy_rafts.species import SpeciesSolver
-from fipy_rafts.stepper import StaggeredStepper
+from fipy_rafts.staggered import StaggeredStepper
 
 SCENE = """
 [scene]

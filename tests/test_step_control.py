@@ -5,7 +5,8 @@ import pytest
 from fipy_rafts.coupling import Anderson, GaussSeidel, make_accelerator
 from fipy_rafts.scene import Physics
 from fipy_rafts.stability import LINEAR_GRADIENT_LIMIT, GrowthRateLimit, fastest_mode
-from fipy_rafts.stepper import STALL_SWEEPS, StaggeredStepper, StepController, StepFailure
+from fipy_rafts.staggered import STALL_SWEEPS, StaggeredStepper
+from fipy_rafts.step_control import StepController, StepFailure
 
 
 def test_rms_error_norm_is_area_weighted():
@@ -169,3 +170,12 @@ def test_staggered_stepper_has_the_solver_api_of_the_baseline():
         bare.advance(1.0)
     bare.attach(Ctl.from_scene(sc))
     assert bare.controller.tolerance == 1e-3
+
+
+def test_the_old_stepper_module_still_hands_on_its_names():
+    import fipy_rafts.staggered as staggered
+    import fipy_rafts.step_control as step_control
+    import fipy_rafts.stepper as stepper
+
+    assert stepper.StaggeredStepper is staggered.StaggeredStepper
+    assert stepper.StepController is step_control.StepController and stepper.StepStop is step_control.StepStop
