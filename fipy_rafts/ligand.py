@@ -148,8 +148,16 @@ def _normalise(values, weights):
     values = np.asarray(values, dtype=float)
     if np.any(values < 0) or not np.all(np.isfinite(values)):
         raise ValueError("ligand pattern must be finite and >= 0")
-    mean = np.sum(values * weights) / np.sum(weights)
-    if mean <= 0:
+    if not np.any(values > 0):
+        raise ValueError("ligand pattern has zero mean")
+    with np.errstate(over="ignore"):
+        mean = np.sum(values * weights) / np.sum(weights)
+    if not math.isfinite(mean):
+        # huge values (1e308): the weighted sum overflows; scale to [0, 1] first (the result is the same
+        # up to rounding; ordinary patterns keep the plain division above, bit for bit)
+        values = values / np.max(values)
+        mean = np.sum(values * weights) / np.sum(weights)
+    if not mean > 0:
         raise ValueError("ligand pattern has zero mean")
     return values / mean
 
@@ -184,13 +192,22 @@ PATTERNS: dict[str, Callable] = {
     "uniform": lambda c, pts, w, R, shape: np.ones(len(pts)),
     "spots": lambda c, pts, w, R, shape: spot_pattern(pts, w, c.spot_count, c.spot_radius, c.background,
                                                      c.seed, R, shape),
-    "file": lambda c, pts, w, R, shape: _file_pattern(c.pattern_file, w),
+    "file": lambda c, pts, w, R, shape: _file_pattern(c.pattern_file, w, getattr(c, "pattern_file_sha256", None)),
 }
 
 
-def _file_pattern(path, weights):
-    """ι from a .npy file of one value per cell (checked at scene load; the count here)."""
-    values = np.load(path, allow_pickle=False)
+def _file_pattern(path, weights, sha256=None):
+    """ι from a .npy file of one value per cell (checked at scene load; the count here, and its content
+    against the digest the scene recorded, so a file replaced between loading and running is refused)."""
+    import hashlib
+    import io
+    try:
+        data = open(path, "rb").read()
+    except OSError as exc:
+        raise SceneError(f"ligand.pattern_file: {path}: cannot read it ({exc.strerror})") from None
+    if sha256 is not None and hashlib.sha256(data).hexdigest() != sha256:
+        raise SceneError(f"ligand.pattern_file: {path}: its content changed since the scene was loaded")
+    values = np.load(io.BytesIO(data), allow_pickle=False)
     if np.shape(values) != np.shape(weights):
         raise SceneError(f"ligand.pattern_file: {path} has {np.size(values)} values, the mesh has "
                          f"{np.size(weights)} cells")

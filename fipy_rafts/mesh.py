@@ -22,7 +22,6 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 import threading
 import zipfile
 from pathlib import Path
@@ -169,9 +168,15 @@ def geometry_dir() -> Path:
     return path
 
 
-def _cache_dir() -> Path:
+def _cache_dir() -> Path | None:
+    """The mesh cache folder, or None when there is none (no home folder)."""
     env = os.environ.get("FIPY_RAFTS_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "fipy_rafts" / "meshes"
+    if env:
+        return Path(env)
+    try:
+        return Path.home() / ".cache" / "fipy_rafts" / "meshes"
+    except (RuntimeError, KeyError, OSError):
+        return None
 
 
 def _generate(spec: MeshSpec, geo_file: Path):
@@ -308,20 +313,87 @@ def mesh_from_triangles(vertices, triangles) -> MembraneMesh:
     return MembraneMesh(vertices, triangles)
 
 
+def _spec_json(spec: MeshSpec) -> str:
+    return json.dumps(dataclasses.asdict(spec), sort_keys=True, default=str)
+
+
+def mesh_measures(vertices, triangles) -> dict:
+    """Cell count, area (µm²) and boundary length (µm) of a triangulation."""
+    v, t = np.asarray(vertices, dtype=float), np.asarray(triangles)
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    signed = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    boundary = unique[counts == 1]
+    length = float(np.sum(np.linalg.norm(v[boundary[:, 1]] - v[boundary[:, 0]], axis=1)))
+    return {"cells": int(len(t)), "area": float(np.sum(signed)), "min_signed_area": float(np.min(signed)),
+            "boundary_length": length, "boundary_vertices": np.unique(boundary), "max_edge_use": int(counts.max())}
+
+
+def check_cached_mesh(vertices, triangles, spec: MeshSpec, stored: dict | None = None):
+    """Refuse (ValueError) triangles that do not tile the spec's domain: a folded or inverted triangle, an
+    edge shared by more than two triangles, a boundary vertex off the domain's boundary (half a disk, a
+    stretched disk), an area or boundary length off the domain's polygon, or (``stored``: what the cache
+    file recorded when it was written) another spec, cell count, area or boundary length."""
+    m = mesh_measures(vertices, triangles)
+    if m["min_signed_area"] <= 0 or m["max_edge_use"] > 2:
+        raise ValueError("folded or overlapping triangles")
+    v = np.asarray(vertices, dtype=float)[m["boundary_vertices"]]
+    R = spec.radius
+    off = np.hypot(v[:, 0], v[:, 1]) - R if spec.shape == "disk" else np.max(np.abs(v), axis=1) - R
+    if np.max(np.abs(off)) > 1e-6 * R:
+        raise ValueError(f"a boundary vertex lies {np.max(np.abs(off)):.3g} um off the {spec.shape}'s boundary")
+    perimeter = 2 * np.pi * R if spec.shape == "disk" else 8 * R
+    h = spec.largest_size
+    # a polygon inscribed in the circle with edges <= MAX_EDGE_FACTOR h: its area and perimeter fall short by
+    # at most ~ (edge/R)^2 / 6 and (edge/R)^2 / 24
+    slack = min((MAX_EDGE_FACTOR * h / R) ** 2 / 4, 0.5) if spec.shape == "disk" else 1e-9
+    if not (1 - slack) * spec.area <= m["area"] <= spec.area * (1 + 1e-9):
+        raise ValueError(f"area {m['area']:.6g} um^2, the {spec.shape} has {spec.area:.6g}")
+    if not (1 - slack) * perimeter <= m["boundary_length"] <= perimeter * (1 + 1e-9):
+        raise ValueError(f"boundary length {m['boundary_length']:.6g} um, the {spec.shape} has {perimeter:.6g}")
+    if stored is not None:
+        if stored.get("spec") != _spec_json(spec):
+            raise ValueError(f"made for another spec ({stored.get('spec')})")
+        for key in ("cells", "area", "boundary_length"):
+            if key in stored and not np.isclose(float(stored[key]), m[key], rtol=1e-12, atol=0):
+                raise ValueError(f"{key} {m[key]:.12g}, the file recorded {float(stored[key]):.12g}")
+
+
 def _read_cache(path: Path, spec: MeshSpec):
-    """(vertices, triangles) of a cache file, or None (with a warning) when it is damaged."""
+    """(vertices, triangles) of a cache file, or None (with a warning) when it is damaged or does not
+    match the spec (:func:`check_cached_mesh`)."""
     try:
         with np.load(path, allow_pickle=False) as data:
             vertices, triangles = np.array(data["vertices"], dtype=float), np.array(data["triangles"])
+            stored = json.loads(str(data["measures"])) if "measures" in data.files else None
         if (vertices.ndim != 2 or vertices.shape[1] != 2 or triangles.ndim != 2 or triangles.shape[1] != 3
                 or triangles.dtype.kind not in "iu" or triangles.min() < 0 or triangles.max() >= len(vertices)
                 or not np.all(np.isfinite(vertices))):
             raise ValueError("inconsistent arrays")
         check_mesh(vertices, triangles, spec)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        check_cached_mesh(vertices, triangles, spec, stored)
+    except (OSError, ValueError, KeyError, EOFError, TypeError, zipfile.BadZipFile) as exc:
         log.warning("mesh cache %s is damaged (%s); meshing again", path, exc)
         return None
     return vertices, triangles
+
+
+def _write_cache(path: Path, spec: MeshSpec, vertices, triangles):
+    """Store the triangles with their spec and measures (mode 0666 minus the umask, atomically); a cache
+    that cannot be written is a warning (the run uses the mesh in memory)."""
+    from .output.atomic import atomic_path
+
+    m = mesh_measures(vertices, triangles)
+    measures = json.dumps({"spec": _spec_json(spec), "cells": m["cells"], "area": m["area"],
+                           "boundary_length": m["boundary_length"]})
+    try:
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, vertices=vertices, triangles=triangles, measures=np.array(measures))
+    except OSError as exc:
+        log.warning("mesh cache %s cannot be written (%s); meshing in memory", path.parent,
+                    exc.strerror or exc)
 
 
 def build_mesh(spec: MeshSpec | None = None, *, cache: bool = True, **kwargs) -> MembraneMesh:
@@ -349,22 +421,25 @@ def build_mesh(spec: MeshSpec | None = None, *, cache: bool = True, **kwargs) ->
     key_src = json.dumps({"spec": dataclasses.asdict(spec), "geo": geo_file.read_text(),
                           "gmsh": gmsh.__version__}, sort_keys=True, default=str)
     key = hashlib.sha256(key_src.encode()).hexdigest()[:16]
-    path = _cache_dir() / f"{spec.shape}-{key}.npz"
+    folder = _cache_dir() if cache else None
+    if cache and folder is None:
+        log.warning("no home folder for the mesh cache (set FIPY_RAFTS_CACHE); meshing in memory")
+    path = folder / f"{spec.shape}-{key}.npz" if folder is not None else None
     cells = spec.expected_cell_count()
     if cells > MAX_CELLS:
         raise MeshError(f"mesh: {spec} gives about {cells:.3g} cells, more than the limit of {MAX_CELLS:,}")
-    cached = _read_cache(path, spec) if cache and path.is_file() else None
+    try:
+        present = path is not None and path.is_file()
+    except OSError:
+        present = False
+    cached = _read_cache(path, spec) if present else None
     if cached is not None:
         vertices, triangles = cached
         log.debug("mesh from cache %s", path)
     else:
         vertices, triangles, _ = _generate(spec, geo_file)
         check_mesh(vertices, triangles, spec)
-        if cache:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-            os.close(fd)
-            np.savez(tmp, vertices=vertices, triangles=triangles)
-            os.replace(tmp, path)
+        if path is not None:
+            _write_cache(path, spec, vertices, triangles)
         log.info("meshed %s: %d triangles", spec.shape, len(triangles))
     return MembraneMesh(vertices, triangles, spec)

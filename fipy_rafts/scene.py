@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import hashlib
 import logging
 import math
 import re
@@ -192,7 +193,10 @@ class LigandConfig:
     spot_radius: float = _f(0.8, "length", "Gaussian spot radius", _positive)
     background: float = _f(0.2, "", "background level between spots (before normalisation)", _nonneg)
     seed: int = _f(1, "int", "seed of the spot positions (same seed, same pattern)", _seed)
-    pattern_file: str = _f("", "str", "npy file of iota at cell centres (pattern = 'file')")
+    pattern_file: str = _f("", "str", "npy file of iota at cell centres (pattern = 'file'); a relative path "
+                           "is relative to the scene file's folder")
+    pattern_file_sha256: str | None = _f(None, "str", "SHA-256 of the pattern file's bytes (written in the "
+                                         "resolved scene; the run refuses a file whose content differs)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -460,9 +464,32 @@ def scene_from_dict(data: dict, source: str = "") -> Scene:
         for name, fld in fields.items():
             _check(sec_name, fld, kwargs.get(name, fld.default))
         sections[sec_name] = cls(**kwargs)
+    sections["ligand"] = _resolve_pattern_file(sections["ligand"], source)
     scene = Scene(**sections, source=source)
     _cross_checks(scene)
     return scene
+
+
+def _resolve_pattern_file(lig: LigandConfig, source: str) -> LigandConfig:
+    """With ``pattern = "file"``: the pattern file's path made absolute (a relative one is relative to
+    the folder of the scene file ``source``, or to the working directory without one), the file checked
+    (:func:`_check_pattern_file`) and its content digest recorded; a digest given in the scene (a resolved
+    scene.toml) must match the file's content.  Other patterns carry no digest."""
+    if lig.pattern != "file":
+        return dataclasses.replace(lig, pattern_file_sha256=None) if lig.pattern_file_sha256 else lig
+    if not lig.pattern_file:
+        raise SceneError("ligand.pattern_file: required when ligand.pattern = 'file'")
+    path = Path(lig.pattern_file).expanduser()
+    if not path.is_absolute():
+        base = Path(source).parent if source else Path.cwd()
+        path = (base / path).absolute()
+    data = _check_pattern_file(str(path))
+    digest = hashlib.sha256(data).hexdigest()
+    if lig.pattern_file_sha256 is not None and lig.pattern_file_sha256 != digest:
+        raise SceneError(f"ligand.pattern_file: {path}: its content changed since the scene was resolved "
+                         f"(sha256 {digest[:12]}, the scene says {lig.pattern_file_sha256[:12]}); restore the file "
+                         "or remove ligand.pattern_file_sha256 to run with the new content")
+    return dataclasses.replace(lig, pattern_file=str(path), pattern_file_sha256=digest)
 
 
 def _cross_checks(s: Scene):
@@ -480,8 +507,6 @@ def _cross_checks(s: Scene):
         raise SceneError(f"time.dt_max: must be >= time.dt_min = {t.dt_min:g} s, got {t.dt_max:g} s")
     if s.solver.species_min >= s.solver.species_max:
         raise SceneError("solver.species_min: must be below solver.species_max")
-    if s.ligand.pattern == "file":
-        _check_pattern_file(s.ligand.pattern_file)
     lo, hi = s.solver.species_min, s.solver.species_max
     ic = s.initial
     xi_lo, xi_hi = ic.xi - ic.noise, ic.xi + ic.noise
@@ -502,21 +527,27 @@ def _cross_checks(s: Scene):
             raise SceneError(f"output.snapshot_times: {x:g} s lies outside [0, time.end = {t.end:g} s]")
 
 
-def _check_pattern_file(name: str):
-    """A ``pattern = "file"`` scene needs a readable .npy of finite, non-negative values (one per cell;
-    the count is checked against the mesh when the run starts)."""
-    if not name:
-        raise SceneError("ligand.pattern_file: required when ligand.pattern = 'file'")
+def _check_pattern_file(name: str) -> bytes:
+    """A ``pattern = "file"`` scene needs a readable .npy of finite, non-negative values, not all zero
+    (one per cell; the count is checked against the mesh when the run starts).  Returns the file's bytes."""
+    import io
     try:
-        values = np.load(name, allow_pickle=False)
+        data = Path(name).read_bytes()
     except FileNotFoundError:
         raise SceneError(f"ligand.pattern_file: {name}: no such file") from None
+    except OSError as exc:
+        raise SceneError(f"ligand.pattern_file: {name}: cannot read it ({exc.strerror})") from None
+    try:
+        values = np.load(io.BytesIO(data), allow_pickle=False)
     except (OSError, ValueError, EOFError) as exc:
         raise SceneError(f"ligand.pattern_file: {name}: not a readable .npy array ({exc})") from None
     if not isinstance(values, np.ndarray) or values.ndim != 1 or values.dtype.kind not in "iuf":
         raise SceneError(f"ligand.pattern_file: {name}: expected a 1-D numeric array (one value per cell)")
     if not np.all(np.isfinite(values)) or np.any(values < 0):
         raise SceneError(f"ligand.pattern_file: {name}: values must be finite and >= 0")
+    if not np.any(values > 0):
+        raise SceneError(f"ligand.pattern_file: {name}: all values are zero (the pattern needs a non-zero mean)")
+    return data
 
 
 def _parse_override(text: str):
@@ -561,6 +592,9 @@ def load_scene(path, overrides=()) -> Scene:
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
     for text in overrides:
         sec, k, value = _parse_override(text)
+        if (sec, k) == ("ligand", "pattern_file") and isinstance(value, str) and value \
+                and not Path(value).expanduser().is_absolute():
+            value = str(Path.cwd() / value)        # a path on the command line is relative to where it is typed
         data.setdefault(sec, {})
         if not isinstance(data[sec], dict):
             raise SceneError(f"--set {sec}.{k}: [{sec}] is not a table")

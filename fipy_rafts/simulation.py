@@ -37,7 +37,7 @@ __all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS", "RESTART_MAY
 #: extra time-series columns of spatial runs (solver statistics)
 STEP_COLUMNS = ("sweeps", "mechanics_iterations", "rejected", "error_estimate", "wall_time")
 #: scene keys that may change between a run and its restart
-RESTART_MAY_CHANGE = ("time.end", "output.snapshot_times", "output.snapshot_interval", "output.animation",
+RESTART_MAY_CHANGE = ("scene.description", "time.end", "output.snapshot_times", "output.snapshot_interval", "output.animation",
                       "output.figures", "output.vtu",
                       "output.checkpoint_interval", "output.checkpoint_wall_interval", "output.log_interval",
                       "output.directory")
@@ -262,7 +262,7 @@ class Simulation:
         """The run folder's checkpoint, refused (:class:`RunFolderError`) unless it was written for
         this scene and holds finite fields of this mesh's size at a time within the run."""
         try:
-            ck = read_checkpoint(self.run.checkpoint_path, self.scene_text)
+            ck = read_checkpoint(self.run.checkpoint_path, self.scene_text, also_ignore=RESTART_MAY_CHANGE)
         except CheckpointError as exc:
             raise RunFolderError(str(exc)) from None
         path = self.run.checkpoint_path

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 
-__all__ = ["UnitError", "ureg", "to_internal", "format_quantity", "INTERNAL"]
+__all__ = ["UnitError", "ureg", "to_internal", "format_quantity", "exact_number", "INTERNAL"]
 
 #: internal unit of each dimension name used by the scene schema
 INTERNAL = {
@@ -76,9 +76,17 @@ def to_internal(value, dimension: str, key: str = "value") -> float:
                         f"{want} ({dimension or 'dimensionless'})") from None
 
 
+def exact_number(value: float) -> str:
+    """``value`` as text that reads back as the same float: 12 significant digits when they suffice
+    (the form resolved scenes always had: "5 MPa", "0.0001 MPa*s"), else :func:`repr`'s 17
+    ("9.999999999999999e-05", what "100 Pa*s" converts to)."""
+    short = f"{value:.12g}"
+    return short if float(short) == value else repr(float(value))
+
+
 def format_quantity(value: float, dimension: str) -> str | float:
-    """The inverse of :func:`to_internal` for writing resolved scenes."""
+    """The inverse of :func:`to_internal` for writing resolved scenes: reads back bit for bit."""
     unit = INTERNAL[dimension]
     if not unit:
         return float(value)
-    return f"{value:.12g} {unit.replace('**', '^')}"
+    return f"{exact_number(value)} {unit.replace('**', '^')}"

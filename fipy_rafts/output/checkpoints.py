@@ -9,6 +9,7 @@ wall time.  No pickle: npz files are read with ``allow_pickle=False``.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import time
@@ -19,7 +20,7 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from .atomic import _json_default, atomic_path
-from .provenance import scene_differences, scene_hash
+from .provenance import exact_differences, scene_differences, scene_hash
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +46,16 @@ class Checkpoint(dict):
 
 
 _CK_PREFIX = "state_"
+
+
+def state_digest(arrays: Mapping[str, np.ndarray]) -> str:
+    """SHA-256 over the state arrays' names, dtypes, shapes and bytes (sorted by name)."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def write_checkpoint(path, state: Mapping[str, np.ndarray], *, scene_toml_text: str,
@@ -82,13 +93,18 @@ def write_checkpoint(path, state: Mapping[str, np.ndarray], *, scene_toml_text: 
                      __scene_sha256__=np.array(scene_hash(scene_toml_text, ignore)),
                      __scene_toml__=np.array(scene_toml_text),
                      __hash_ignore__=np.array(list(ignore), dtype=str).reshape(-1),
-                     __metadata_json__=np.array(meta_json), **arrays)
+                     __metadata_json__=np.array(meta_json),
+                     __state_sha256__=np.array(state_digest(arrays)), **arrays)
     log.info("checkpoint -> %s", path)
     return path
 
 
-def read_checkpoint(path, scene_toml_text: str | None = None) -> Checkpoint:
+def read_checkpoint(path, scene_toml_text: str | None = None, also_ignore: Iterable[str] = ()) -> Checkpoint:
     """Read a checkpoint; with ``scene_toml_text``, refuse one written for another scene.
+
+    ``also_ignore``: scene keys that may differ besides those the checkpoint was written to ignore (keys
+    a newer version lets change on restart).  The state arrays are checked against the digest the
+    checkpoint carries (checkpoints written before it carried one are read unchecked).
 
     Raises
     ------
@@ -110,18 +126,29 @@ def read_checkpoint(path, scene_toml_text: str | None = None) -> Checkpoint:
             stored_text = str(data["__scene_toml__"])
             ignore = tuple(str(x) for x in data["__hash_ignore__"])
             metadata = json.loads(str(data["__metadata_json__"]))
-            state = {k[len(_CK_PREFIX):]: (data[k][()] if data[k].ndim == 0 else data[k])
-                     for k in data.files if k.startswith(_CK_PREFIX)}
+            raw = {k: data[k] for k in data.files if k.startswith(_CK_PREFIX)}
+            digest = str(data["__state_sha256__"]) if "__state_sha256__" in data.files else None
+            state = {k[len(_CK_PREFIX):]: (v[()] if v.ndim == 0 else v) for k, v in raw.items()}
     except CheckpointError:
         raise
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise CheckpointError(f"{path}: not a readable fipy_rafts checkpoint ({exc})") from None
+    if digest is not None and state_digest(raw) != digest:
+        raise CheckpointError(f"{path}: the checkpoint's fields do not match their digest (the file was "
+                              "changed after it was written); restart refused")
     if scene_toml_text is not None:
         new_hash = scene_hash(scene_toml_text, ignore)
+        wider = tuple(dict.fromkeys(ignore + tuple(also_ignore)))
         # the stored text hashed by this version's rules too: a checkpoint of an earlier version whose
-        # scene differs only by retired keys is the same run
-        if new_hash != stored_hash and new_hash != scene_hash(stored_text, ignore):
-            diffs = scene_differences(stored_text, scene_toml_text, ignore)
+        # scene differs only by retired keys (or keys this version lets change) is the same run
+        same = (new_hash == stored_hash or new_hash == scene_hash(stored_text, ignore)
+                or scene_hash(scene_toml_text, wider) == scene_hash(stored_text, wider))
+        diffs = [] if same else scene_differences(stored_text, scene_toml_text, wider)
+        if same:
+            diffs = exact_differences(stored_text, scene_toml_text, wider)
+            if diffs:
+                new_hash = "exact values"
+        if diffs or not same:
             shown = "; ".join(diffs[:10]) + (f"; ... ({len(diffs)} keys)" if len(diffs) > 10 else "")
             raise CheckpointError(
                 f"{path}: restart refused, the scene differs from the checkpoint's "
