@@ -21,7 +21,8 @@ from .mechanics import MechanicsSolver
 from .mesh import build_mesh
 from .observables import (TIME_SERIES_COLUMNS, StructureFactor, TimeSeriesSummary, cell_adjacency, free_energy,
                           pattern_observables, state_observables)
-from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesWriter,
+from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesError,
+                     TimeSeriesWriter,
                      read_checkpoint, read_snapshot, read_timeseries, write_checkpoint, write_collection,
                      write_snapshot)
 from .species import SpeciesSolver, initial_cell_xi
@@ -210,8 +211,11 @@ class Simulation:
         if restart:
             self._restore()
             self._capture()
-            self.writer = TimeSeriesWriter(self.run.timeseries_path, columns, restart_time=self.stepper.t) \
-                if self.run else None
+            try:
+                self.writer = TimeSeriesWriter(self.run.timeseries_path, columns, restart_time=self.stepper.t,
+                                               complete=True) if self.run else None
+            except TimeSeriesError as exc:
+                raise RunFolderError(str(exc)) from None
         else:
             self.controller.start(self.stepper.state_vector())
             self.writer = TimeSeriesWriter(self.run.timeseries_path, columns) if self.run else None
@@ -277,6 +281,20 @@ class Simulation:
         bad = [k for k, v in ck.items() if not np.all(np.isfinite(v))]
         if bad:
             raise RunFolderError(f"{path}: non-finite values in {', '.join(sorted(bad))}")
+        floats = [k for k in ("species_xi", "species_zeta", "stepper_phi", "stepper_t")
+                  if np.asarray(ck[k]).dtype != np.float64]
+        if floats:
+            raise RunFolderError(f"{path}: {', '.join(floats)} not stored as float64 (a converted copy?); "
+                                 "restart refused")
+        lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
+        for key in ("species_xi", "species_zeta"):
+            v = np.asarray(ck[key])
+            if v.min() < lo or v.max() > hi:
+                raise RunFolderError(f"{path}: {key} spans [{v.min():.6g}, {v.max():.6g}], outside the species "
+                                     f"range [{lo:g}, {hi:g}] a run can reach; restart refused")
+        if np.asarray(ck["stepper_phi"]).min() <= 0:
+            raise RunFolderError(f"{path}: stepper_phi has values <= 0 (a thickness must be positive); "
+                                 "restart refused")
         t = float(ck["stepper_t"])
         if not 0 <= t <= self.scene.time.end:
             raise RunFolderError(f"{path}: checkpoint at t = {t:g} s lies outside [0, time.end = "
@@ -301,6 +319,12 @@ class Simulation:
         same_snapshots = m.get("snapshot_times") == list(self.snapshot_times)
         self.next_snapshot = m["next_snapshot"] if same_snapshots else \
             int(np.searchsorted(self.snapshot_times, self.t + 1e-9, side="right"))
+        if not same_snapshots:
+            earlier = set(m.get("snapshot_times") or ())
+            skipped = [x for x in self.snapshot_times[:self.next_snapshot] if x not in earlier]
+            if skipped:
+                log.warning("snapshot times %s lie before the checkpoint's t = %.6g s: no snapshot is written "
+                            "for them", ", ".join(f"{x:g} s" for x in skipped), self.stepper.t)
         self.checkpoints.next_time = m["next_checkpoint"]
         log.info("restarted from t = %.6g s (%d steps)", self.stepper.t, self.accepted)
 

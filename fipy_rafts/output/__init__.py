@@ -18,10 +18,10 @@ from .checkpoints import (CHECKPOINT_FORMAT_VERSION, Checkpoint, CheckpointError
 from .provenance import DEPENDENCIES, git_commit, package_versions, scene_hash
 from .run_folder import SESSION_STATES, RunDirectory, RunFolderError, RunLock
 from .snapshots import COLLECTION_NAME, read_snapshot, write_collection, write_snapshot
-from .timeseries import TimeSeriesWriter, read_timeseries
+from .timeseries import TimeSeriesError, TimeSeriesWriter, read_timeseries
 
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "TEMPORARY_NAME",
            "RunDirectory", "RunLock", "RunFolderError", "SESSION_STATES", "CheckpointSchedule",
-           "package_versions", "git_commit", "TimeSeriesWriter", "read_timeseries", "write_snapshot",
+           "package_versions", "git_commit", "TimeSeriesWriter", "TimeSeriesError", "read_timeseries", "write_snapshot",
            "read_snapshot", "write_collection", "COLLECTION_NAME", "scene_hash", "CheckpointError", "Checkpoint", "write_checkpoint", "read_checkpoint",
            "CHECKPOINT_FORMAT_VERSION", "DEPENDENCIES"]
