@@ -7,6 +7,7 @@ Layout of a sweep's output folder::
     <output>/summary.csv        one row per run: label, study keys, case, seed, status, resumed,
                                 wall time, every summary observable of run_scene, diagnosis, folder
     <output>/study.png          the study figure (plots.plot_study)
+    <output>/.lock              while a sweep uses the folder (output.RunLock): a second sweep is refused
 
 Executors
     ``workers = 0``: every run in this process, one after the other (tests,
@@ -25,7 +26,9 @@ Resuming
     short (status ``interrupted``, or ``running`` after a killed worker or job)
     restarts from its checkpoint.  Any other run (never started, stopped,
     failed, or written for another scene) runs from the start.  One sweep at a
-    time per output folder.
+    time per output folder (a lock, as a run takes).  The summary is rebuilt
+    from the run folders' provenance: a run whose folder says "completed" for
+    its scene is completed in the summary, whatever its worker reported.
 
 Failures
     :class:`simulation.RunStopped` gives status ``stopped``; any other exception
@@ -47,12 +50,11 @@ import json
 import logging
 import math
 import os
-import shutil
 import time
 import traceback
 from pathlib import Path
 
-from .output import RunDirectory, RunFolderError, atomic_write_text, scene_hash
+from .output import RunDirectory, RunFolderError, RunLock, atomic_write_bytes, atomic_write_text, scene_hash
 from .plots import plot_study
 from .simulation import RunStopped, run_scene
 from .study import Study, StudyRun, default_output
@@ -330,8 +332,25 @@ def run_study(study: Study, output=None, workers: int | None = None, scheduler: 
     """
     output = Path(output) if output is not None else default_output(study)
     output.mkdir(parents=True, exist_ok=True)
+    with RunLock(output, what="sweep"):       # one sweep per folder (the lock goes with its owner, even killed)
+        return _run_study_locked(study, output, workers, scheduler, figure)
+
+
+def _from_provenance(rec: RunRecord, output: Path) -> RunRecord:
+    """``rec``, or the completed record its run folder's provenance holds for the same scene (a worker lost
+    after its run completed, a run another process finished): the summary says what the folders say."""
+    if rec.status == "completed":
+        return rec
+    earlier, _ = _earlier_run(rec.run, _run_folder(output, rec.run))
+    if earlier is None:
+        return rec
+    earlier.resumed = rec.resumed
+    return earlier
+
+
+def _run_study_locked(study: Study, output: Path, workers, scheduler, figure) -> SweepResult:
     if study.path.is_file():
-        shutil.copyfile(study.path, output / "study.toml")
+        atomic_write_bytes(output / "study.toml", study.path.read_bytes())
     summary_path = output / "summary.csv"
     records: dict[str, RunRecord] = {}
     tasks = []
@@ -346,7 +365,7 @@ def run_study(study: Study, output=None, workers: int | None = None, scheduler: 
              len(study.runs), len(records), len(tasks), sum(t[2] for t in tasks), output)
 
     def ordered():
-        return [records[r.label] for r in study.runs if r.label in records]
+        return [_from_provenance(records[r.label], output) for r in study.runs if r.label in records]
 
     if tasks:
         if workers is None and scheduler is None:

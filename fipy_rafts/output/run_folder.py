@@ -57,9 +57,10 @@ class RunLock:
 
     NAME = ".lock"
 
-    def __init__(self, folder):
+    def __init__(self, folder, what: str = "run"):
         self.folder = Path(folder)
         self.path = self.folder / self.NAME
+        self.what = what
         self._fd = None
 
     def _owner(self) -> str:
@@ -70,7 +71,7 @@ class RunLock:
             return "owner unknown"
 
     def _refuse(self):
-        raise RunFolderError(f"{self.folder}: in use by another run ({self._owner()}); wait for it to "
+        raise RunFolderError(f"{self.folder}: in use by another {self.what} ({self._owner()}); wait for it to "
                              "end or choose another --output")
 
     def _open(self) -> int:
