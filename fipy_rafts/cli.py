@@ -11,8 +11,10 @@ SCENE is a path to a TOML file or the name of a scene in the repository's
 ``runs/`` folder (``reference`` means ``runs/reference.toml``).  Nothing else
 in the package imports this module.
 
-Exit status: 0 done; 2 refused input (scene, command line, run folder, mesh),
-one line on stderr, nothing written; 3 the run stopped with a diagnosis; 128 +
+Exit status: 0 done; 2 refused input (scene, command line, run folder, mesh,
+sweep folder in use, scheduler address), one line on stderr, nothing written; 3
+the run stopped with a diagnosis (compare: every run stopped; sweep: a run did
+not complete); 128 +
 the signal number when SIGINT (130) or SIGTERM (143) interrupted a run (its
 last accepted step is checkpointed); 141 when stdout was closed early.
 """
@@ -25,7 +27,7 @@ import os
 import sys
 from pathlib import Path
 
-from .interrupts import Interrupted
+from .interrupts import Interrupted, stop_on_signals
 from .mesh import MeshError
 from .output import RunFolderError
 from .scene import SceneError, describe_defaults, load_scene
@@ -165,22 +167,46 @@ def _compare_ensemble(scene, ladder, args) -> int:
     refinement = _ladder([args.reference_refinement])[0] if args.reference_refinement else DEFAULT_ENSEMBLE_REFERENCE
     if args.ensemble < 2:
         raise SceneError(f"--ensemble {args.ensemble}: a confidence interval needs at least 2 seeds")
-    try:
-        records = compare_ensemble(scene, ladder, tuple(args.solvers), range(1, args.ensemble + 1),
-                                   args.reference, refinement)
-    except ValueError as exc:
-        raise SceneError(str(exc)) from None
+    outdir = _compare_folder(scene, args)
+    with stop_on_signals():
+        try:
+            records = compare_ensemble(scene, ladder, tuple(args.solvers), range(1, args.ensemble + 1),
+                                       args.reference, refinement)
+        except ValueError as exc:
+            raise SceneError(str(exc)) from None
     rows = aggregate_ensemble(records)
     table = format_ensemble_table(rows)
     lines = verdict(rows)[1] if {"staggered", "monolithic"} <= set(args.solvers) else []
-    outdir = Path(args.output) if args.output else Path(scene.output.directory) / f"{scene.scene.name}-compare"
-    outdir.mkdir(parents=True, exist_ok=True)
+    _make_folder(outdir)
     text = (f"ensemble of {args.ensemble} seeds; reference: {args.reference} at cell size x {refinement[0]:g}, "
             f"tolerance x {refinement[1]:g}; mean +- 95 % CI\n{table}\n" + "".join(f"\n{x}" for x in lines) + "\n")
     atomic_write_text(outdir / "compare_ensemble.txt", text)
     atomic_write_json(outdir / "compare_ensemble.json", {"records": records, "rows": rows, "verdict": lines})
     plot_ensemble_work_precision(rows, outdir / "work_precision_ensemble.png")
     print(text + f"table, records and plot in {outdir}")
+    return _all_stopped([r["status"] for r in records])
+
+
+def _compare_folder(scene, args) -> Path:
+    """The compare output folder, refused (RunFolderError) before anything runs when it cannot be used."""
+    from .output import check_output_folder
+    outdir = Path(args.output) if args.output else Path(scene.output.directory) / f"{scene.scene.name}-compare"
+    return check_output_folder(outdir)
+
+
+def _make_folder(path: Path):
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunFolderError(f"{path}: cannot create the folder ({exc.strerror})") from None
+
+
+def _all_stopped(statuses) -> int:
+    """Exit status of a comparison: 3 (with one line) when every run stopped, else 0."""
+    stopped = [s for s in statuses if s != "ok"]
+    if statuses and len(stopped) == len(statuses):
+        print(f"fipy-rafts: every run of the comparison stopped ({stopped[0]})", file=sys.stderr)
+        return 3
     return 0
 
 
@@ -201,7 +227,11 @@ def main(argv=None) -> int:
                 raise SceneError(f"--workers {args.workers}: must be >= 0")
             study = load_study(find_study(args.study, [runs_dir() / "studies", runs_dir() / "paper"]),
                                args.overrides)
-            result = run_study(study, args.output, workers=args.workers, scheduler=args.scheduler)
+            from .sweep import SchedulerError
+            try:
+                result = run_study(study, args.output, workers=args.workers, scheduler=args.scheduler)
+            except SchedulerError as exc:
+                raise SceneError(str(exc)) from None
             resumed = sum(r.resumed for r in result.records)
             print(f"{len(result.records)} runs: {result.count('completed')} completed ({resumed} earlier), "
                   f"{result.count('stopped')} stopped, {result.count('failed')} failed")
@@ -223,20 +253,23 @@ def main(argv=None) -> int:
             ladder = _ladder(args.ladder) if args.ladder else DEFAULT_LADDER
             if args.reference not in args.solvers:
                 raise SceneError(f"--reference {args.reference}: not among --solvers {' '.join(args.solvers)}")
+            from .compare import check_support
+            check_support(scene, args.solvers, ladder)
             if args.ensemble:
                 return _compare_ensemble(scene, ladder, args)
+            outdir = _compare_folder(scene, args)
             times = tuple(scene.output.snapshot_times) or (scene.time.end,)
-            runs, ref, rows = compare_scene(scene, ladder, tuple(args.solvers), args.reference, times)
+            with stop_on_signals():
+                runs, ref, rows = compare_scene(scene, ladder, tuple(args.solvers), args.reference, times)
             table = format_table(rows, times)
-            outdir = Path(args.output) if args.output else Path(scene.output.directory) / f"{scene.scene.name}-compare"
-            outdir.mkdir(parents=True, exist_ok=True)
+            _make_folder(outdir)
             atomic_write_text(outdir / "compare.txt", table + "\n")
             atomic_write_json(outdir / "compare.json", rows)
             plot_work_precision(rows, times, outdir / "work_precision.png")
             print(f"reference: finest {ref.solver} run ({ref.mesh.n_cells} cells, tolerance {ref.tolerance:g})")
             print(table)
             print(f"table and plot in {outdir}")
-            return 0
+            return _all_stopped([r.status for r in runs])
         if args.command == "run":
             from .simulation import RunStopped, run_scene
             outdir = Path(args.output) if args.output else Path(scene.output.directory) / scene.scene.name
@@ -257,6 +290,9 @@ def main(argv=None) -> int:
     except (SceneError, RunFolderError, MeshError) as exc:
         print(f"fipy-rafts: error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:
+        print(f"fipy-rafts: interrupted ({exc.name})", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("fipy-rafts: interrupted", file=sys.stderr)
         return 130

@@ -49,7 +49,7 @@ log = logging.getLogger(__name__)
 __all__ = ["SolverRun", "run_staggered", "run_monolithic", "transfer", "field_difference", "ladder_scene",
            "compare_scene", "format_table", "format_timing", "plot_work_precision", "DEFAULT_LADDER",
            "ENSEMBLE_OBSERVABLES", "DEFAULT_ENSEMBLE_REFERENCE", "seed_scene", "run_summary", "relative_error",
-           "compare_ensemble", "aggregate_ensemble", "wall_at_error", "verdict", "format_ensemble_table",
+           "compare_ensemble", "check_support", "aggregate_ensemble", "wall_at_error", "verdict", "format_ensemble_table",
            "plot_ensemble_work_precision"]
 
 #: (cell size factor relative to the scene's, time tolerance factor relative to the scene's)
@@ -208,6 +208,29 @@ def ladder_scene(scene, cell_factor, time_factor):
     return scene.replace(mesh={"cell_size": scene.mesh.cell_size * cell_factor}, time=time_keys)
 
 
+def check_support(scene, solvers, ladder=(), extra_rungs=()):
+    """Refuse (:class:`~fipy_rafts.scene.SceneError`, before anything runs) a comparison the solvers cannot
+    make: a well-mixed scene (no spatial solver), the monolithic baseline on a scene it does not solve
+    (``species``), or a rung whose scene is invalid (e.g. more cells than the limit)."""
+    from .baseline.pointwise import PointParameters
+    from .scene import SceneError
+
+    model = scene.scene.model
+    if model == "well-mixed":
+        raise SceneError("scene.model = 'well-mixed': compare runs the spatial solvers; a well-mixed scene has "
+                         "none (run it with `fipy-rafts run`)")
+    if "monolithic" in solvers:
+        try:
+            PointParameters.from_scene(scene)
+        except ValueError as exc:
+            raise SceneError(f"{exc}; compare it with --solvers staggered") from None
+    for hf, tf in list(ladder) + list(extra_rungs):
+        try:
+            ladder_scene(scene, hf, tf)
+        except SceneError as exc:
+            raise SceneError(f"--ladder {hf:g}:{tf:g}: {exc}") from None
+
+
 def compare_scene(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monolithic"), reference="monolithic",
                   times=None, reference_refinement=None):
     """Run the ladder and compute errors against the finest run of ``reference``.
@@ -222,6 +245,7 @@ def compare_scene(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monolithi
     runners = {"staggered": run_staggered, "monolithic": run_monolithic}
     runs = []
     ladder = list(ladder)
+    check_support(scene, solvers, ladder, [reference_refinement] if reference_refinement else [])
     for solver in solvers:
         for hf, tf in ladder:
             sc = ladder_scene(scene, hf, tf)
@@ -373,6 +397,7 @@ def compare_ensemble(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monoli
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("compare ensemble: no seeds")
+    check_support(scene, set(solvers) | {reference}, ladder, [(hf_ref, tf_ref)])
     runners = {"staggered": run_staggered, "monolithic": run_monolithic}
     times = (scene.time.end,)
     meshes = {}

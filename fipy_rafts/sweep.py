@@ -54,7 +54,8 @@ import time
 import traceback
 from pathlib import Path
 
-from .output import RunDirectory, RunFolderError, RunLock, atomic_write_bytes, atomic_write_text, scene_hash
+from .output import (RunDirectory, RunFolderError, RunLock, atomic_write_bytes, atomic_write_text,
+                     check_output_folder, scene_hash)
 from .plots import plot_study
 from .simulation import RunStopped, run_scene
 from .study import Study, StudyRun, default_output
@@ -62,7 +63,7 @@ from .study import Study, StudyRun, default_output
 log = logging.getLogger(__name__)
 
 __all__ = ["run_study", "execute_run", "SweepResult", "RunRecord", "summary_columns", "read_summary",
-           "WORKER_ENVIRONMENT"]
+           "WORKER_ENVIRONMENT", "SchedulerError"]
 
 #: environment of every worker process (set before it starts, so numpy's BLAS sees it)
 WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -180,7 +181,12 @@ def _dask_client(workers: int | None, scheduler: str | None):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SchedulerError(f"--scheduler {scheduler}: no dask scheduler answered within "
+                                 f"{SCHEDULER_TIMEOUT:g} s ({type(exc).__name__}); is it running?") from None
+        with client:
             yield client
         return
     environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENVIRONMENT}
@@ -331,9 +337,41 @@ def run_study(study: Study, output=None, workers: int | None = None, scheduler: 
         Write ``study.png`` (:func:`fipy_rafts.plots.plot_study`).
     """
     output = Path(output) if output is not None else default_output(study)
-    output.mkdir(parents=True, exist_ok=True)
-    with RunLock(output, what="sweep"):       # one sweep per folder (the lock goes with its owner, even killed)
-        return _run_study_locked(study, output, workers, scheduler, figure)
+    check_output_folder(output)               # before anything is created or computed
+    if scheduler:
+        _check_scheduler_address(scheduler)
+    created = not output.exists()
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunFolderError(f"{output}: cannot create the folder ({exc.strerror})") from None
+    try:
+        with RunLock(output, what="sweep"):   # one sweep per folder (the lock goes with its owner, even killed)
+            return _run_study_locked(study, output, workers, scheduler, figure)
+    finally:
+        if created:                           # a sweep refused before it wrote anything leaves no folder
+            with contextlib.suppress(OSError):
+                output.rmdir()
+
+
+class SchedulerError(ValueError):
+    """A dask scheduler address that does not parse, or a scheduler that does not answer."""
+
+
+#: seconds to wait for a dask scheduler to answer
+SCHEDULER_TIMEOUT = 10.0
+_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+
+
+def _check_scheduler_address(address: str):
+    """Refuse an address that is not ``scheme://host:port`` (:class:`SchedulerError`)."""
+    scheme, sep, rest = str(address).partition("://")
+    host, colon, port = rest.rpartition(":")
+    if not sep or scheme not in _SCHEMES or (scheme != "inproc" and (not colon or not host or not port.isdigit()
+                                                                     or not 0 < int(port) < 65536)):
+        raise SchedulerError(f"--scheduler {address}: not a dask scheduler address; expected "
+                             "scheme://host:port, e.g. tcp://127.0.0.1:8786 (schemes: "
+                             f"{', '.join(_SCHEMES)})")
 
 
 def _from_provenance(rec: RunRecord, output: Path) -> RunRecord:
@@ -349,8 +387,6 @@ def _from_provenance(rec: RunRecord, output: Path) -> RunRecord:
 
 
 def _run_study_locked(study: Study, output: Path, workers, scheduler, figure) -> SweepResult:
-    if study.path.is_file():
-        atomic_write_bytes(output / "study.toml", study.path.read_bytes())
     summary_path = output / "summary.csv"
     records: dict[str, RunRecord] = {}
     tasks = []
@@ -367,23 +403,26 @@ def _run_study_locked(study: Study, output: Path, workers, scheduler, figure) ->
     def ordered():
         return [_from_provenance(records[r.label], output) for r in study.runs if r.label in records]
 
-    if tasks:
-        if workers is None and scheduler is None:
-            workers = os.cpu_count() or 1
-        progress = _Progress(len(tasks), len(records), threads=1)
-        with contextlib.ExitStack() as stack:
-            if scheduler or workers:
+    with contextlib.ExitStack() as stack:
+        results = ()
+        if tasks:
+            if workers is None and scheduler is None:
+                workers = os.cpu_count() or 1
+            progress = _Progress(len(tasks), len(records), threads=1)
+            if scheduler or workers:          # connected before anything is written
                 client = stack.enter_context(_dask_client(workers, scheduler))
                 results = _on_dask(tasks, client, progress)
             else:
                 results = _in_process(tasks)
-            for run, result in results:
-                rec = RunRecord(run=run, status=result["status"], wall_time_s=result["wall_time_s"],
-                                summary=dict(result["summary"]), diagnosis=result["diagnosis"],
-                                environment=dict(result["environment"]))
-                records[run.label] = rec
-                progress.update(rec)
-                _write_summary(study, ordered(), summary_path, output)
+        if study.path.is_file():
+            atomic_write_bytes(output / "study.toml", study.path.read_bytes())
+        for run, result in results:
+            rec = RunRecord(run=run, status=result["status"], wall_time_s=result["wall_time_s"],
+                            summary=dict(result["summary"]), diagnosis=result["diagnosis"],
+                            environment=dict(result["environment"]))
+            records[run.label] = rec
+            progress.update(rec)
+            _write_summary(study, ordered(), summary_path, output)
     final = ordered()
     _write_summary(study, final, summary_path, output)
     figure_path = None

@@ -52,3 +52,84 @@ def test_the_summary_says_what_the_run_folders_say(tmp_path, monkeypatch):
     rows = read_summary(tmp_path / "sweep" / "summary.csv")
     assert [r["status"] for r in rows] == ["completed", "completed"]
     assert all(r["max_phi"] is not None for r in rows)
+
+
+# ------------------------------------------------------------------ refuse before computing (item 5)
+@pytest.fixture
+def no_solver(monkeypatch):
+    """Any solver built fails the test: a refusal must come before computing."""
+    from fipy_rafts import compare
+
+    def must_not_run(*a, **k):
+        raise AssertionError("a solver ran")
+
+    monkeypatch.setattr(compare, "run_staggered", must_not_run)
+    monkeypatch.setattr(compare, "run_monolithic", must_not_run)
+    monkeypatch.setattr(sweep, "execute_run", must_not_run)
+
+
+@pytest.mark.parametrize("case", ["species scene on the monolithic solver", "well-mixed scene",
+                                  "output is a file", "output under a file", "rung over the cell limit"])
+def test_compare_refuses_before_computing(tmp_path, capsys, no_solver, case):
+    from test_faults import TINY, write_scene
+    scene = write_scene(tmp_path)
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    args = ["-q", "compare", str(scene), "--ladder", "1:1", "--output", str(tmp_path / "cmp")]
+    words = []
+    if case == "species scene on the monolithic solver":
+        words = ["'species'", "--solvers staggered"]
+    elif case == "well-mixed scene":
+        scene.write_text(TINY.replace('model = "species"', 'model = "well-mixed"'))
+        words = ["well-mixed"]
+    elif case == "output is a file":
+        args[-1], words = str(blocker), ["not a folder"]
+        args += ["--solvers", "staggered", "--reference", "staggered"]
+    elif case == "output under a file":
+        args[-1], words = str(blocker / "a" / "b"), ["cannot create"]
+        args += ["--solvers", "staggered", "--reference", "staggered"]
+    else:
+        args = args[:4] + ["0.001:1"] + args[5:] + ["--solvers", "staggered", "--reference", "staggered"]
+        words = ["--ladder 0.001:1", "limit"]
+    before = folder_state(tmp_path)
+    code = main(args)
+    one_error_line(capsys, code, 2, *words)
+    assert folder_state(tmp_path) == before and not (tmp_path / "cmp").exists()
+
+
+def test_compare_whose_runs_all_stopped_exits_3(tmp_path, capsys):
+    from test_faults import write_scene
+    scene = write_scene(tmp_path)
+    code = main(["-q", "compare", str(scene), "--ladder", "1:1", "--solvers", "staggered", "--reference",
+                 "staggered", "--output", str(tmp_path / "cmp"), "--set", "initial.zeta=0.1",
+                 "--set", "solver.species_min=0.09999", "--set", "solver.species_max=0.2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 3 and "every run of the comparison stopped" in err[-1], err
+    assert not any("Traceback" in line for line in err)
+
+
+@pytest.mark.parametrize("case", ["output is a file", "output under a file", "address does not parse",
+                                  "nobody answers"])
+def test_sweep_refuses_before_computing(tmp_path, capsys, monkeypatch, no_solver, case):
+    import socket
+    path = _study(tmp_path)
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    out = tmp_path / "sweep"
+    extra = ["--workers", "0"]
+    if case == "output is a file":
+        out, words = blocker, ["not a folder"]
+    elif case == "output under a file":
+        out, words = blocker / "a" / "b", ["cannot create"]
+    elif case == "address does not parse":
+        extra, words = ["--scheduler", "nonsense"], ["--scheduler nonsense", "not a dask scheduler address"]
+    else:
+        with socket.socket() as s:                         # a port nobody listens on
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT", 1.0)
+        extra, words = ["--scheduler", f"tcp://127.0.0.1:{port}"], ["no dask scheduler answered"]
+    before = folder_state(tmp_path)
+    code = main(["-q", "sweep", str(path), "--output", str(out), *extra])
+    one_error_line(capsys, code, 2, *words)
+    assert folder_state(tmp_path) == before and not (tmp_path / "sweep").exists()

@@ -16,12 +16,12 @@ from .atomic import TEMPORARY_NAME, atomic_path, atomic_write_bytes, atomic_writ
 from .checkpoints import (CHECKPOINT_FORMAT_VERSION, Checkpoint, CheckpointError, CheckpointSchedule,
                           read_checkpoint, write_checkpoint)
 from .provenance import DEPENDENCIES, git_commit, package_versions, scene_hash
-from .run_folder import SESSION_STATES, RunDirectory, RunFolderError, RunLock
+from .run_folder import SESSION_STATES, RunDirectory, RunFolderError, RunLock, check_output_folder
 from .snapshots import COLLECTION_NAME, read_snapshot, write_collection, write_snapshot
 from .timeseries import TimeSeriesError, TimeSeriesWriter, read_timeseries
 
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "TEMPORARY_NAME",
-           "RunDirectory", "RunLock", "RunFolderError", "SESSION_STATES", "CheckpointSchedule",
+           "RunDirectory", "RunLock", "RunFolderError", "check_output_folder", "SESSION_STATES", "CheckpointSchedule",
            "package_versions", "git_commit", "TimeSeriesWriter", "TimeSeriesError", "read_timeseries", "write_snapshot",
            "read_snapshot", "write_collection", "COLLECTION_NAME", "scene_hash", "CheckpointError", "Checkpoint", "write_checkpoint", "read_checkpoint",
            "CHECKPOINT_FORMAT_VERSION", "DEPENDENCIES"]

@@ -31,12 +31,33 @@ from .provenance import git_commit, now, package_versions, scene_hash
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunDirectory", "RunLock", "RunFolderError", "SESSION_STATES"]
+__all__ = ["RunDirectory", "RunLock", "RunFolderError", "SESSION_STATES", "check_output_folder"]
 
 
 class RunFolderError(RuntimeError):
     """A run folder that cannot be used as asked (in use, holds another run's results, not a
     writable folder, no usable checkpoint); the folder was left as it was."""
+
+
+def check_output_folder(path) -> Path:
+    """Refuse (:class:`RunFolderError`) an output folder that cannot be used, without creating anything:
+    a file in its place, a folder that is not writable, or one that cannot be created (its first existing
+    parent is a file or not writable)."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise RunFolderError(f"{path}: exists and is not a folder")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise RunFolderError(f"{path}: cannot write there (permission denied)")
+        return path
+    parent = path.absolute().parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise RunFolderError(f"{path}: cannot create the folder ({parent} is not a folder)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RunFolderError(f"{path}: cannot create the folder (permission denied in {parent})")
+    return path
 
 
 #: session states recorded in provenance.json
