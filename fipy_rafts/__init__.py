@@ -17,7 +17,7 @@ import importlib
 import warnings
 
 from .mesh import MeshSpec, MembraneMesh, build_mesh
-from .output import read_snapshot, read_timeseries
+from .output import RunFolderError, TimeSeriesError, read_snapshot, read_timeseries
 from .scene import Scene, SceneError, load_scene, scene_from_dict
 from .stability import analyze_scene, growth_rate
 from .units import UnitError, to_internal
@@ -31,7 +31,8 @@ __version__ = "0.1.0"
 def __getattr__(name):
     # the FiPy-based solvers load on first use (importing FiPy takes a second)
     lazy = {"SpeciesSolver": "species", "CahnHilliard": "species", "MechanicsSolver": "mechanics",
-            "Simulation": "simulation", "run_scene": "simulation", "MonolithicSolver": "baseline"}
+            "Simulation": "simulation", "run_scene": "simulation", "MonolithicSolver": "baseline",
+            "RunStopped": "simulation", "SimulationStateError": "simulation"}
     if name in lazy:
         return getattr(importlib.import_module(f".{lazy[name]}", __name__), name)
     if name == "homogeneous_stretch":
@@ -44,4 +45,5 @@ def __getattr__(name):
 __all__ = ["MeshSpec", "MembraneMesh", "build_mesh", "Scene", "SceneError", "load_scene",
            "scene_from_dict", "UnitError", "to_internal", "analyze_scene", "growth_rate", "LAWS", "make_law",
            "homogeneous_J0", "solve_well_mixed", "SpeciesSolver", "CahnHilliard", "MechanicsSolver",
-           "Simulation", "run_scene", "MonolithicSolver", "read_timeseries", "read_snapshot", "__version__"]
+           "Simulation", "run_scene", "MonolithicSolver", "read_timeseries", "read_snapshot", "RunFolderError",
+           "RunStopped", "SimulationStateError", "TimeSeriesError", "__version__"]

@@ -129,6 +129,7 @@ the same way.
 from __future__ import annotations
 
 import dataclasses
+import math
 import logging
 import time
 
@@ -360,6 +361,11 @@ class MechanicsSolver:
         g = self.geo
         self.G = float(shear_modulus)
         self.p_o = float(outer_pressure)
+        if not (math.isfinite(self.G) and self.G > 0):
+            raise ValueError(f"MechanicsSolver: shear_modulus must be a finite number > 0 MPa, got {shear_modulus!r}")
+        if not (math.isfinite(self.p_o) and self.p_o >= 0):
+            raise ValueError(f"MechanicsSolver: outer_pressure must be a finite number >= 0 MPa, got "
+                             f"{outer_pressure!r}")
         self.law = viscosity_law
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)

@@ -371,13 +371,15 @@ def _convert(section: str, fld: dataclasses.Field, value: Any):
                 raise SceneError(f"{key}: expected a string, got {value!r}")
             return value
         if kind == "bool":
+            if isinstance(value, np.bool_):
+                value = bool(value)
             if not isinstance(value, bool):
                 raise SceneError(f"{key}: expected true or false, got {value!r}")
             return value
         if kind == "int":
-            if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
                 raise SceneError(f"{key}: expected an integer, got {value!r}")
-            return value
+            return int(value)
         if kind == "choice":
             if value not in md["choices"]:
                 close = difflib.get_close_matches(str(value), md["choices"], n=1)
@@ -577,6 +579,8 @@ def load_scene(path, overrides=()) -> Scene:
         With one line naming the key and what is allowed.
     """
     path = Path(path)
+    if isinstance(overrides, str):
+        overrides = [overrides]          # one override, not one per character
     if not path.is_file():
         raise SceneError(f"{path}: no such scene file")
     try:

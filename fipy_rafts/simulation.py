@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 
 import numpy as np
@@ -33,7 +34,7 @@ from .wellmixed import solve_well_mixed
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS", "RESTART_MAY_CHANGE", "series_summary"]
+__all__ = ["run_scene", "Simulation", "RunStopped", "SimulationStateError", "STEP_COLUMNS", "RESTART_MAY_CHANGE", "series_summary"]
 
 #: extra time-series columns of spatial runs (solver statistics)
 STEP_COLUMNS = ("sweeps", "mechanics_iterations", "rejected", "error_estimate", "wall_time")
@@ -48,6 +49,11 @@ CHECKPOINT_METADATA = ("t", "dt_prev", "sweeps_total", "next_snapshot", "next_ch
 
 class RunStopped(RuntimeError):
     """The run stopped early; the message is the diagnosis, the last good state is saved."""
+
+
+class SimulationStateError(RuntimeError):
+    """A :class:`Simulation` method called out of its lifecycle (``step()`` before ``initialise()`` or
+    after ``done``)."""
 
 
 def snapshot_times(scene) -> list[float]:
@@ -357,6 +363,10 @@ class Simulation:
     def step(self):
         """Take one accepted step (the controller retries rejected ones); raises RunStopped on failure."""
 
+        if self.stepper is None:
+            raise SimulationStateError("Simulation.step(): call initialise() first")
+        if self.done:
+            raise SimulationStateError(f"Simulation.step(): the run is done (t = {self.t:g} s = time.end)")
         T = self.scene.time
         target = self.snapshot_times[self.next_snapshot] if self.next_snapshot < len(self.snapshot_times) else T.end
         t0 = time.perf_counter()
@@ -567,6 +577,9 @@ def run_scene(scene, outdir, restart: bool = False, overwrite: bool = False) -> 
         The run stopped with a diagnosis (last good state checkpointed).
     """
     wall = time.perf_counter()
+    if isinstance(scene, (str, os.PathLike)):
+        from .scene import load_scene
+        scene = load_scene(scene)            # a path, as load_scene takes
     check_rest_state(scene)
     model = scene.scene.model
     if model == "well-mixed" and restart:

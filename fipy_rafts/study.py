@@ -330,6 +330,8 @@ def load_study(path, overrides=()) -> Study:
         With one line naming the study file, the run and the key.
     """
     path = Path(path)
+    if isinstance(overrides, str):
+        overrides = [overrides]          # one override, not one per character
     text = path.read_text() if path.is_file() else ""
     data = _read_toml(path)
     study = _study_table(data, path)

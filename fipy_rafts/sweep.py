@@ -160,8 +160,10 @@ def _earlier_run(run: StudyRun, folder: Path) -> tuple[RunRecord | None, bool]:
         return None, False
     session = prov.get("session", {})
     if session.get("status") == "completed":
+        # provenance.json is strict JSON: a NaN observable reads back as null
         return RunRecord(run=run, status="completed", wall_time_s=float(session.get("wall_time_s") or math.nan),
-                         summary=dict(prov.get("summary", {})), resumed=True), False
+                         summary={k: (math.nan if v is None else v) for k, v in prov.get("summary", {}).items()},
+                         resumed=True), False
     restart = (session.get("status") in RESUMABLE and run.scene.scene.model != "well-mixed"
                and (folder / "checkpoint.npz").is_file())
     return None, restart

@@ -54,7 +54,10 @@ def to_internal(value, dimension: str, key: str = "value") -> float:
     if isinstance(value, bool):
         raise UnitError(f"{key}: expected a quantity, got a boolean")
     target = INTERNAL[dimension]
-    if isinstance(value, (int, float)):
+    if type(value).__module__ == "numpy" and type(value).__name__.startswith("bool"):
+        raise UnitError(f"{key}: expected a quantity, got a boolean")
+    if isinstance(value, (int, float)) or (hasattr(value, "dtype") and getattr(value, "ndim", 1) == 0
+                                           and value.dtype.kind in "iuf"):
         return float(value)
     if not isinstance(value, str):
         raise UnitError(f"{key}: expected a number or a string such as '5 {target or '1'}', got {value!r}")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import re
 import secrets
@@ -115,6 +116,23 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def strict_json(obj):
+    """``obj`` with NaN and infinities as None (JSON has no NaN: ``null``), numpy values as Python's."""
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj
+
+
 def atomic_write_json(path, obj) -> Path:
-    """Write ``obj`` as indented JSON atomically (numpy scalars/arrays converted)."""
-    return atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default, allow_nan=True) + "\n")
+    """Write ``obj`` as indented, strict JSON atomically (numpy scalars/arrays converted; NaN and
+    infinities as ``null``)."""
+    return atomic_write_text(path, json.dumps(strict_json(obj), indent=2, default=_json_default,
+                                              allow_nan=False) + "\n")
