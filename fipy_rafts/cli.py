@@ -210,6 +210,15 @@ def _all_stopped(statuses) -> int:
     return 0
 
 
+def _tell(text: str):
+    """Print to stderr; a closed stderr does not change the exit status."""
+    try:
+        print(text, file=sys.stderr)
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     _setup_logging(args)
@@ -276,25 +285,24 @@ def main(argv=None) -> int:
             try:
                 summary = run_scene(scene, outdir, restart=args.restart, overwrite=args.overwrite)
             except RunStopped as exc:
-                print(f"fipy-rafts: run stopped: {exc}\n  last good state and diagnosis in {outdir}",
-                      file=sys.stderr)
+                _tell(f"fipy-rafts: run stopped: {exc}\n  last good state and diagnosis in {outdir}")
                 return 3
             except Interrupted as exc:
-                print(f"fipy-rafts: interrupted ({exc.name}); the last accepted step is checkpointed, resume "
-                      f"with --restart --output {outdir}", file=sys.stderr)
+                _tell(f"fipy-rafts: interrupted ({exc.name}); the last accepted step is checkpointed, resume "
+                      f"with --restart --output {outdir}")
                 return 128 + exc.signum
             print(f"results in {outdir}")
             for k, v in summary.items():
                 print(f"  {k}: {v:.6g}" if isinstance(v, float) else f"  {k}: {v}")
             return 0
     except (SceneError, RunFolderError, MeshError) as exc:
-        print(f"fipy-rafts: error: {exc}", file=sys.stderr)
+        _tell(f"fipy-rafts: error: {exc}")
         return 2
     except Interrupted as exc:
-        print(f"fipy-rafts: interrupted ({exc.name})", file=sys.stderr)
+        _tell(f"fipy-rafts: interrupted ({exc.name})")
         return 128 + exc.signum
     except KeyboardInterrupt:
-        print("fipy-rafts: interrupted", file=sys.stderr)
+        _tell("fipy-rafts: interrupted")
         return 130
     except BrokenPipeError:
         # the reader of stdout went away (`fipy-rafts show-defaults | head`): stop quietly

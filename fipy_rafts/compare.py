@@ -337,7 +337,10 @@ def plot_work_precision(rows, times, path):
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel(f"relative L2 error of xi at t = {t:g} s")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    else:                           # a ladder of one rung, or every run stopped: nothing to compare
+        ax.text(0.5, 0.5, "no rung with a finite error", ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)

@@ -31,7 +31,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["MeshSpec", "MembraneMesh", "build_mesh", "geometry_dir", "mesh_from_triangles", "MeshError",
-           "check_mesh", "MAX_CELLS", "MAX_EDGE_FACTOR", "MAX_AREA_FACTOR"]
+           "check_mesh", "check_memory", "MAX_CELLS", "MAX_EDGE_FACTOR", "MAX_AREA_FACTOR"]
 
 #: largest expected cell count (:meth:`MeshSpec.expected_cell_count`) a scene may ask for: gmsh
 #: takes minutes beyond it (1.8 million cells: 150 s) and a run days
@@ -121,6 +121,37 @@ class MeshSpec:
             x, y, r, size = self.region
             consts.update(region_x=x, region_y=y, region_r=r, region_size=size)
         return {k: float(v) for k, v in consts.items()}
+
+
+#: memory a spatial run needs per cell (bytes; measured: 0.0136 um on the 5 um disk, 981k cells, 8.5 GB)
+MEMORY_PER_CELL = 9e3
+
+
+def available_memory() -> float | None:
+    """Bytes of memory available to a new process (Linux: MemAvailable), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(spec: "MeshSpec"):
+    """Refuse (:class:`MeshError`) a spec whose run would need more memory than is available
+    (:data:`MEMORY_PER_CELL` per expected cell), before meshing; warn above half of it."""
+    need = spec.expected_cell_count() * MEMORY_PER_CELL
+    have = available_memory()
+    if have is None:
+        return
+    if need > have:
+        raise MeshError(f"mesh: about {spec.expected_cell_count():.3g} cells need about {need / 1e9:.3g} GB, "
+                        f"more than the {have / 1e9:.3g} GB available; choose a larger mesh.cell_size")
+    if need > 0.5 * have:
+        log.warning("mesh: about %.3g cells need about %.3g GB of the %.3g GB available",
+                    spec.expected_cell_count(), need / 1e9, have / 1e9)
 
 
 def _triangle_area(h):

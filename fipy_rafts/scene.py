@@ -77,6 +77,19 @@ def _positive_stress(x):
     return _positive(x) or _at_most_max_stress(x)
 
 
+#: smallest modulus accepted (MPa): 1 Pa, a millionth of the softest membrane; smaller ones overflow the
+#: rest state (p_o / G ~ 1e300)
+MIN_MODULUS = 1e-6
+
+
+def _modulus(x):
+    return _positive_stress(x) or (None if x >= MIN_MODULUS else f"must be >= {MIN_MODULUS:g} MPa (1 Pa)")
+
+
+#: most ligand spots a scene may ask for (the pattern evaluates cells x spots distances)
+MAX_SPOTS = 10_000
+
+
 def _nonneg_stress(x):
     return _nonneg(x) or _at_most_max_stress(x)
 
@@ -122,7 +135,7 @@ class Physics:
     set: str = _f("consistent", "choice", "named parameter set for epsilon and gamma (model guide §6)",
                   choices=tuple(PARAMETER_SETS))
     young_modulus: float = _f(5.0, "stress", "Young's modulus E (G = E/3); paper range 2-13 MPa",
-                              _positive_stress)
+                              _modulus)
     outer_pressure: float = _f(0.8, "stress", "outer pressure p_o of the follower traction; 0-1.2 MPa",
                                _nonneg_stress)
     mobility_xi: float = _f(70.0, "mobility", "mobility L of GPCR (7e-17 m^2/(Pa s))", _positive)
@@ -139,7 +152,7 @@ class Physics:
                                choices=("fixed", "proportional"))
     coupling_reference_modulus: float = _f(10.0, "stress", "E at which w_i take their table values "
                                            "(10 MPa: rest state stable for E in 2-13 MPa, see stability)",
-                                           _positive_stress)
+                                           _modulus)
     binding_rate: float = _f(5.18, "", "k_b of the ligand source alpha = k_b (Q_L/Q) iota g(t)", _nonneg)
     decay_xi: float = _f(1.1e-3, "rate", "delta_xi, GPCR deactivation", _nonneg)
     decay_zeta: float = _f(1e-7, "rate", "delta_zeta, MRP deactivation", _nonneg)
@@ -189,7 +202,8 @@ class LigandConfig:
     kernel_delay: float = _f(0.0, "time", "time shift of the kernel", _nonneg)
     pattern: str = _f("spots", "choice", "spatial pattern iota(x), mean 1 over the domain",
                       choices=("uniform", "spots", "file"))
-    spot_count: int = _f(6, "int", "number of Gaussian spots", lambda n: None if n >= 1 else "must be >= 1")
+    spot_count: int = _f(6, "int", "number of Gaussian spots",
+                         lambda n: None if 1 <= n <= MAX_SPOTS else f"must lie in [1, {MAX_SPOTS}]")
     spot_radius: float = _f(0.8, "length", "Gaussian spot radius", _positive)
     background: float = _f(0.2, "", "background level between spots (before normalisation)", _nonneg)
     seed: int = _f(1, "int", "seed of the spot positions (same seed, same pattern)", _seed)
@@ -522,6 +536,11 @@ def _cross_checks(s: Scene):
     except ValueError as exc:
         raise SceneError(str(exc)) from None
     if cells > MAX_CELLS:
+        m = s.mesh
+        if m.rim_size is not None and m.rim_size < m.cell_size and \
+                dataclasses.replace(s.mesh_spec(), rim_size=None).expected_cell_count() <= MAX_CELLS:
+            raise SceneError(f"mesh.rim_size: {m.rim_size:g} um at the rim gives about {cells:.3g} cells, more than "
+                             f"the limit of {MAX_CELLS:,}; choose a larger rim size")
         raise SceneError(f"mesh.cell_size: {s.mesh.cell_size:g} um gives about {cells:.3g} cells, more than the "
                          f"limit of {MAX_CELLS:,}; choose a larger cell size")
     for x in s.output.snapshot_times:
@@ -590,6 +609,7 @@ def load_scene(path, overrides=()) -> Scene:
     except UnicodeDecodeError as exc:
         raise SceneError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position {exc.start}); "
                          "save the scene file as UTF-8") from None
+    text = text.removeprefix("\ufeff")       # a byte-order mark some editors write
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

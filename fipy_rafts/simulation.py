@@ -19,7 +19,7 @@ import numpy as np
 from .interrupts import Interrupted, deferred_signals, stop_on_signals
 from .ligand import make_ligand
 from .mechanics import MechanicsSolver
-from .mesh import build_mesh
+from .mesh import build_mesh, check_memory
 from .observables import (TIME_SERIES_COLUMNS, StructureFactor, TimeSeriesSummary, cell_adjacency, free_energy,
                           pattern_observables, state_observables)
 from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesError,
@@ -584,6 +584,8 @@ def run_scene(scene, outdir, restart: bool = False, overwrite: bool = False) -> 
     model = scene.scene.model
     if model == "well-mixed" and restart:
         raise RunFolderError(f"{outdir}: a well-mixed run has no checkpoint to resume; run it again")
+    if model != "well-mixed":
+        check_memory(scene.mesh_spec())
     mesh = build_mesh(scene.mesh_spec()) if model != "well-mixed" else None
     run = RunDirectory(outdir)
     with stop_on_signals(), run.session(restart=restart, overwrite=overwrite):

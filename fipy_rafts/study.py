@@ -214,7 +214,9 @@ def _read_toml(path: Path) -> dict:
     if not path.is_file():
         raise SceneError(f"{path}: no such study file")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8").removeprefix("\ufeff"))
+    except UnicodeDecodeError:
+        raise SceneError(f"{path}: not UTF-8 text; save the study file as UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
 
@@ -298,6 +300,13 @@ def _figure(data: dict, keys: tuple, path: Path) -> FigureSpec:
         y = [y]
     if not isinstance(y, list) or not y or not all(isinstance(v, str) and v for v in y):
         raise SceneError(f"{path}: figure.y: expected a list of observable names, got {y!r}")
+    known = observable_names()
+    for where, names in (("figure.x", [x] if "." not in x and x != "seed" else []), ("figure.y", y)):
+        for name in names:
+            if name not in known and "@" not in name:
+                close = difflib.get_close_matches(name, sorted(known), n=1)
+                hint = f" (did you mean {close[0]}?)" if close else ""
+                raise SceneError(f"{path}: {where}: {name!r} is not a summary observable{hint}")
     lines = fig.get("lines", [k for k in keys if k != x])
     if not isinstance(lines, list) or not all(isinstance(k, str) and k in keys for k in lines):
         raise SceneError(f"{path}: figure.lines: expected a list of study keys ({', '.join(keys) or 'none'}), "
@@ -306,6 +315,16 @@ def _figure(data: dict, keys: tuple, path: Path) -> FigureSpec:
     if log_x is not None and not isinstance(log_x, bool):
         raise SceneError(f"{path}: figure.log_x: expected true or false, got {log_x!r}")
     return FigureSpec(x=x, y=tuple(y), lines=tuple(lines), log_x=log_x)
+
+
+def observable_names() -> set:
+    """The scalar observables a run's summary holds (:class:`~fipy_rafts.observables.TimeSeriesSummary`
+    and the run's counts); pattern observables at a snapshot time are named ``<name>@<t>s``."""
+    from .observables import TimeSeriesSummary
+    names = {f.name for f in dataclasses.fields(TimeSeriesSummary)}
+    names |= {"model", "cells", "steps", "rejected", "growth_limited_steps", "sweeps_per_step", "wall_time_s",
+              "viscous_mechanics", "resumed"}
+    return names
 
 
 def _apply(data: dict, overrides: dict):
@@ -332,8 +351,8 @@ def load_study(path, overrides=()) -> Study:
     path = Path(path)
     if isinstance(overrides, str):
         overrides = [overrides]          # one override, not one per character
-    text = path.read_text() if path.is_file() else ""
     data = _read_toml(path)
+    text = path.read_text(encoding="utf-8")
     study = _study_table(data, path)
     seeds, seed_keys = _seeds(study, path)
     if not isinstance(data.get("set", {}), dict):
@@ -371,6 +390,10 @@ def load_study(path, overrides=()) -> Study:
         if seed is not None:
             _apply(data_run, {k: seed for k in seed_keys})
         data_run["scene"]["name"] = f"{base.scene.name}-{label}"
+        if len(data_run["scene"]["name"]) > 100:
+            raise SceneError(f"{path}: run {label[:60]}...: its label, made from the study's values, makes a run "
+                             f"name of {len(data_run['scene']['name'])} characters (at most 100 with the base "
+                             f"scene's name {base.scene.name!r}); use shorter values or labelled [[cases]]")
         try:
             scene = scene_from_dict(data_run, source=str(base_path))
         except SceneError as exc:
