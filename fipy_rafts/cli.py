@@ -309,6 +309,11 @@ def main(argv=None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except OSError as exc:
+        # disk full, a folder that became unwritable: the run recorded what it could
+        where = f" ({exc.filename})" if exc.filename else ""
+        _tell(f"fipy-rafts: error: could not write{where}: {exc.strerror or exc}")
+        return 3
     return 1
 
 

@@ -129,10 +129,13 @@ def execute_run(scene, folder, restart: bool = False) -> dict:
     except Exception as exc:  # any failure of one run is recorded, the sweep goes on
         wall = time.perf_counter() - t0
         diagnosis = f"{type(exc).__name__}: {exc}"
-        folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(folder / "error.txt", traceback.format_exc())
-        if (folder / RunDirectory.PROVENANCE).is_file():
-            RunDirectory(folder).finish(wall, "failed", diagnosis)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(folder / "error.txt", traceback.format_exc())
+            if (folder / RunDirectory.PROVENANCE).is_file():
+                RunDirectory(folder).finish(wall, "failed", diagnosis)
+        except (OSError, ValueError) as write_exc:   # disk full: the failure is still recorded in the summary
+            log.error("run %s: could not write error.txt (%s)", folder.name, write_exc)
         log.error("run %s failed: %s", folder.name, diagnosis)
         return {"status": "failed", "wall_time_s": wall, "summary": {}, "diagnosis": diagnosis,
                 "environment": environment}

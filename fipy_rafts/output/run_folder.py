@@ -120,8 +120,14 @@ class RunLock:
 
     def acquire(self) -> "RunLock":
         fd = self._open()
-        os.ftruncate(fd, 0)
-        os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": now()}).encode())
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": now()}).encode())
+        except OSError as exc:              # disk full: no empty lock file left behind
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+            os.close(fd)
+            raise RunFolderError(f"{self.folder}: cannot write there ({exc.strerror})") from None
         self._fd = fd
         return self
 
@@ -227,10 +233,17 @@ class RunDirectory:
                                  "choose one")
         if self.path.exists() and not self.path.is_dir():
             raise RunFolderError(f"{self.path}: exists and is not a folder")
-        created = not self.path.exists()
+        created = []                         # the folders this session creates, innermost first
+        for p in [self.path, *self.path.parents]:
+            if p.exists():
+                break
+            created.append(p)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
+            for p in created:
+                with contextlib.suppress(OSError):
+                    p.rmdir()
             raise RunFolderError(f"{self.path}: cannot create the folder ({exc.strerror})") from None
         try:
             with RunLock(self.path), self._sweeping_temporaries():
@@ -246,9 +259,11 @@ class RunDirectory:
                     self.clear()
                 yield self
         finally:
-            if created:
-                with contextlib.suppress(OSError):
-                    self.path.rmdir()
+            for p in created:                # a refused or empty session leaves no folder, nor its parents
+                try:
+                    p.rmdir()
+                except OSError:
+                    break
 
     # file names
     @property
