@@ -238,7 +238,8 @@ def main(argv=None) -> int:
                                args.overrides)
             from .sweep import SchedulerError
             try:
-                result = run_study(study, args.output, workers=args.workers, scheduler=args.scheduler)
+                with stop_on_signals():          # SIGTERM stops a sweep as SIGINT does
+                    result = run_study(study, args.output, workers=args.workers, scheduler=args.scheduler)
             except SchedulerError as exc:
                 raise SceneError(str(exc)) from None
             resumed = sum(r.resumed for r in result.records)

@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import itertools
+import logging
 import math
 import re
 import tomllib
@@ -52,6 +53,8 @@ from pathlib import Path
 from .output import scene_hash
 from .scene import SECTIONS, Scene, SceneError, _parse_override, load_scene, scene_from_dict
 from .units import INTERNAL
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Study", "StudyRun", "FigureSpec", "load_study", "find_study", "key_unit", "scene_value",
            "default_output", "is_number",
@@ -377,7 +380,7 @@ def load_study(path, overrides=()) -> Study:
         raise SceneError(f"{path}: study.base: {exc}") from None
     base_data = base.to_dict(units=False)
     names = _short_names(keys)
-    runs, seen = [], {}
+    runs, seen, same_physics = [], {}, {}
     for (case, case_overrides), combo, seed in itertools.product(
             cases, itertools.product(*grid.values()), seeds or [None]):
         grid_overrides = dict(zip(grid, combo))
@@ -402,6 +405,13 @@ def load_study(path, overrides=()) -> Study:
         if digest in seen:
             raise SceneError(f"{path}: runs {seen[digest]} and {label} resolve to the same scene")
         seen[digest] = label
+        # the same physics under another label ("4 MPa" and "4e6 Pa"): run once
+        physics = scene_hash(scene.to_toml(), ignore=("scene.name", "scene.description"))
+        if physics in same_physics:
+            log.warning("%s: run %s resolves to the same scene as run %s; it runs once, as %s", path, label,
+                        same_physics[physics], same_physics[physics])
+            continue
+        same_physics[physics] = label
         runs.append(StudyRun(label=f"{label}__{digest[:HASH_LENGTH]}",
                              values={k: scene_value(scene, k) for k in keys}, seed=seed, case=case,
                              scene=scene, scene_sha256=digest))

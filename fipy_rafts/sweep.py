@@ -202,22 +202,46 @@ def _dask_client(workers: int | None, scheduler: str | None):
         yield client
 
 
+#: times a run whose worker was lost is submitted again (from its checkpoint when it has one)
+WORKER_RETRIES = 2
+
+
+def _retry_of(run: StudyRun, folder: Path) -> bool | None:
+    """After its worker was lost: None when the run cannot be retried, else whether to restart from its
+    checkpoint (it got as far as one) rather than from the start (it never started, or wrote nothing)."""
+    earlier, restart = _earlier_run(run, folder)
+    if earlier is not None:
+        return None                           # it completed after all (the summary reads its provenance)
+    return restart                            # cut short with a checkpoint: resume; else from the start
+
+
 def _on_dask(tasks, client, progress):
     from distributed import as_completed
 
-    futures = {client.submit(execute_run, run.scene, str(folder), restart, pure=False): run
+    futures = {client.submit(execute_run, run.scene, str(folder), restart, pure=False): (run, folder, 0)
                for run, folder, restart in tasks}
     progress.threads = max(sum(client.nthreads().values()), 1)
     log.info("dask: %d runs on %d worker threads (scheduler %s)", len(futures), progress.threads,
              client.scheduler.address)
-    for future in as_completed(futures):
-        run = futures[future]
+    pending = as_completed(list(futures))
+    for future in pending:
+        run, folder, attempt = futures.pop(future)
         try:
             result = future.result()
         except Exception as exc:  # the worker died (killed, out of memory): the others go on
+            restart = _retry_of(run, Path(folder)) if attempt < WORKER_RETRIES else None
+            future.release()
+            if restart is not None:
+                log.warning("run %s: its worker was lost (%s); submitted again%s", run.label,
+                            type(exc).__name__, " from its checkpoint" if restart else "")
+                again = client.submit(execute_run, run.scene, str(folder), restart, pure=False)
+                futures[again] = (run, folder, attempt + 1)
+                pending.add(again)
+                continue
             result = {"status": "failed", "wall_time_s": math.nan, "summary": {},
                       "diagnosis": f"worker lost: {type(exc).__name__}: {exc}", "environment": {}}
-        future.release()
+        else:
+            future.release()
         yield run, result
 
 
@@ -408,6 +432,45 @@ def _run_study_locked(study: Study, output: Path, workers, scheduler, figure) ->
     def ordered():
         return [_from_provenance(records[r.label], output) for r in study.runs if r.label in records]
 
+    try:
+        _execute(study, output, tasks, records, workers, scheduler, ordered, summary_path)
+    except KeyboardInterrupt as exc:          # SIGINT or SIGTERM (Interrupted): the workers are gone now
+        name = getattr(exc, "name", "SIGINT")
+        _mark_interrupted([folder for _, folder, _ in tasks],
+                          f"{name}: the sweep was interrupted; run the sweep again to resume from the checkpoint")
+        with contextlib.suppress(OSError):
+            _write_summary(study, ordered(), summary_path, output)
+        raise
+    final = ordered()
+    _write_summary(study, final, summary_path, output)
+    figure_path = None
+    if figure:
+        figure_path = plot_study(read_summary(summary_path), study.figure, output / "study.png", title=study.name)
+    n_ok = sum(r.status == "completed" for r in final)
+    log.info("study %s: %d completed (%d earlier), %d not; summary %s", study.name, n_ok,
+             sum(r.resumed for r in final), len(final) - n_ok, summary_path)
+    return SweepResult(study=study, output=output, records=final, summary_path=summary_path,
+                       figure_path=figure_path)
+
+
+def _mark_interrupted(folders, message: str):
+    """Record "interrupted" for each run folder whose provenance still says "running" and whose lock no
+    process holds any more (its worker was stopped with the sweep)."""
+    for folder in folders:
+        folder = Path(folder)
+        if not (folder / RunDirectory.PROVENANCE).is_file():
+            continue                          # never started: nothing to record
+        try:
+            with RunLock(folder):
+                run = RunDirectory(folder)
+                session = run.read_provenance().get("session", {})
+                if session.get("status") == "running":
+                    run.finish(float(session.get("wall_time_s") or 0.0), "interrupted", message)
+        except (RunFolderError, OSError, ValueError, AttributeError):
+            continue                          # still held, or unreadable: the next session records it
+
+
+def _execute(study, output, tasks, records, workers, scheduler, ordered, summary_path):
     with contextlib.ExitStack() as stack:
         results = ()
         if tasks:
@@ -428,13 +491,3 @@ def _run_study_locked(study: Study, output: Path, workers, scheduler, figure) ->
             records[run.label] = rec
             progress.update(rec)
             _write_summary(study, ordered(), summary_path, output)
-    final = ordered()
-    _write_summary(study, final, summary_path, output)
-    figure_path = None
-    if figure:
-        figure_path = plot_study(read_summary(summary_path), study.figure, output / "study.png", title=study.name)
-    n_ok = sum(r.status == "completed" for r in final)
-    log.info("study %s: %d completed (%d earlier), %d not; summary %s", study.name, n_ok,
-             sum(r.resumed for r in final), len(final) - n_ok, summary_path)
-    return SweepResult(study=study, output=output, records=final, summary_path=summary_path,
-                       figure_path=figure_path)

@@ -133,3 +133,36 @@ def test_sweep_refuses_before_computing(tmp_path, capsys, monkeypatch, no_solver
     code = main(["-q", "sweep", str(path), "--output", str(out), *extra])
     one_error_line(capsys, code, 2, *words)
     assert folder_state(tmp_path) == before and not (tmp_path / "sweep").exists()
+
+
+# ------------------------------------------------------------------ sweeps survive their workers (item 4)
+def test_duplicate_runs_run_once(tmp_path, caplog):
+    path = _study(tmp_path, "[grid]\nparameters.young_modulus = ['4 MPa', '4e6 Pa', '5 MPa']\n")
+    study = load_study(path)
+    assert [r.values["parameters.young_modulus"] for r in study.runs] == [4.0, 5.0]
+    assert "same scene" in caplog.text
+
+
+@pytest.mark.slow
+def test_sigterm_to_an_in_process_sweep_is_like_sigint(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    from test_faults import TINY, write_scene
+    write_scene(tmp_path, TINY.replace('end = "2 s"', 'end = "2000 s"'))
+    path = tmp_path / "study.toml"
+    path.write_text("[study]\nname = 's'\nbase = 'tiny.toml'\n[grid]\ninitial.xi = [0.1, 0.2]\n")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "fipy_rafts", "-q", "sweep", str(path), "--workers", "0",
+                             "--output", str(out)], stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while not list(out.glob("runs/*/provenance.json")) and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)                                  # into the stepping
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=60)[1].decode()
+    assert proc.returncode == 143 and "Traceback" not in err, err
+    (prov,) = out.glob("runs/*/provenance.json")
+    import json
+    assert json.loads(prov.read_text())["session"]["status"] == "interrupted"
