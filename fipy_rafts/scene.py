@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import hashlib
 import logging
 import math
 import re
@@ -74,6 +75,19 @@ def _positive_stress(x):
     return _positive(x) or _at_most_max_stress(x)
 
 
+#: smallest modulus accepted (MPa): 1 Pa, a millionth of the softest membrane; smaller ones overflow the
+#: rest state (p_o / G ~ 1e300)
+MIN_MODULUS = 1e-6
+
+
+def _modulus(x):
+    return _positive_stress(x) or (None if x >= MIN_MODULUS else f"must be >= {MIN_MODULUS:g} MPa (1 Pa)")
+
+
+#: most ligand spots a scene may ask for (the pattern evaluates cells x spots distances)
+MAX_SPOTS = 10_000
+
+
 def _nonneg_stress(x):
     return _nonneg(x) or _at_most_max_stress(x)
 
@@ -119,7 +133,7 @@ class Physics:
     set: str = _f("consistent", "choice", "named parameter set for epsilon and gamma (model guide §6)",
                   choices=tuple(PARAMETER_SETS))
     young_modulus: float = _f(5.0, "stress", "Young's modulus E (G = E/3); paper range 2-13 MPa",
-                              _positive_stress)
+                              _modulus)
     outer_pressure: float = _f(0.8, "stress", "outer pressure p_o of the follower traction; 0-1.2 MPa",
                                _nonneg_stress)
     mobility_xi: float = _f(70.0, "mobility", "mobility L of GPCR (7e-17 m^2/(Pa s))", _positive)
@@ -136,7 +150,7 @@ class Physics:
                                choices=("fixed", "proportional"))
     coupling_reference_modulus: float = _f(10.0, "stress", "E at which w_i take their table values "
                                            "(10 MPa: rest state stable for E in 2-13 MPa, see stability)",
-                                           _positive_stress)
+                                           _modulus)
     binding_rate: float = _f(5.18, "", "k_b of the ligand source alpha = k_b (Q_L/Q) iota g(t)", _nonneg)
     decay_xi: float = _f(1.1e-3, "rate", "delta_xi, GPCR deactivation", _nonneg)
     decay_zeta: float = _f(1e-7, "rate", "delta_zeta, MRP deactivation", _nonneg)
@@ -193,11 +207,15 @@ class LigandConfig:
     kernel_delay: float = _f(0.0, "time", "time shift of the kernel", _nonneg)
     pattern: str = _f("spots", "choice", "spatial pattern iota(x), mean 1 over the domain",
                       choices=("uniform", "spots", "file"))
-    spot_count: int = _f(6, "int", "number of Gaussian spots", lambda n: None if n >= 1 else "must be >= 1")
+    spot_count: int = _f(6, "int", "number of Gaussian spots",
+                         lambda n: None if 1 <= n <= MAX_SPOTS else f"must lie in [1, {MAX_SPOTS}]")
     spot_radius: float = _f(0.8, "length", "Gaussian spot radius", _positive)
     background: float = _f(0.2, "", "background level between spots (before normalisation)", _nonneg)
     seed: int = _f(1, "int", "seed of the spot positions (same seed, same pattern)", _seed)
-    pattern_file: str = _f("", "str", "npy file of iota at cell centres (pattern = 'file')")
+    pattern_file: str = _f("", "str", "npy file of iota at cell centres (pattern = 'file'); a relative path "
+                           "is relative to the scene file's folder")
+    pattern_file_sha256: str | None = _f(None, "str", "SHA-256 of the pattern file's bytes (written in the "
+                                         "resolved scene; the run refuses a file whose content differs)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -372,13 +390,15 @@ def _convert(section: str, fld: dataclasses.Field, value: Any):
                 raise SceneError(f"{key}: expected a string, got {value!r}")
             return value
         if kind == "bool":
+            if isinstance(value, np.bool_):
+                value = bool(value)
             if not isinstance(value, bool):
                 raise SceneError(f"{key}: expected true or false, got {value!r}")
             return value
         if kind == "int":
-            if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
                 raise SceneError(f"{key}: expected an integer, got {value!r}")
-            return value
+            return int(value)
         if kind == "choice":
             choices = md["choices"]() if callable(md["choices"]) else md["choices"]
             if value not in choices:
@@ -466,9 +486,32 @@ def scene_from_dict(data: dict, source: str = "") -> Scene:
         for name, fld in fields.items():
             _check(sec_name, fld, kwargs.get(name, fld.default))
         sections[sec_name] = cls(**kwargs)
+    sections["ligand"] = _resolve_pattern_file(sections["ligand"], source)
     scene = Scene(**sections, source=source)
     _cross_checks(scene)
     return scene
+
+
+def _resolve_pattern_file(lig: LigandConfig, source: str) -> LigandConfig:
+    """With ``pattern = "file"``: the pattern file's path made absolute (a relative one is relative to
+    the folder of the scene file ``source``, or to the working directory without one), the file checked
+    (:func:`_check_pattern_file`) and its content digest recorded; a digest given in the scene (a resolved
+    scene.toml) must match the file's content.  Other patterns carry no digest."""
+    if lig.pattern != "file":
+        return dataclasses.replace(lig, pattern_file_sha256=None) if lig.pattern_file_sha256 else lig
+    if not lig.pattern_file:
+        raise SceneError("ligand.pattern_file: required when ligand.pattern = 'file'")
+    path = Path(lig.pattern_file).expanduser()
+    if not path.is_absolute():
+        base = Path(source).parent if source else Path.cwd()
+        path = (base / path).absolute()
+    data = _check_pattern_file(str(path))
+    digest = hashlib.sha256(data).hexdigest()
+    if lig.pattern_file_sha256 is not None and lig.pattern_file_sha256 != digest:
+        raise SceneError(f"ligand.pattern_file: {path}: its content changed since the scene was resolved "
+                         f"(sha256 {digest[:12]}, the scene says {lig.pattern_file_sha256[:12]}); restore the file "
+                         "or remove ligand.pattern_file_sha256 to run with the new content")
+    return dataclasses.replace(lig, pattern_file=str(path), pattern_file_sha256=digest)
 
 
 def _cross_checks(s: Scene):
@@ -486,8 +529,6 @@ def _cross_checks(s: Scene):
         raise SceneError(f"time.dt_max: must be >= time.dt_min = {t.dt_min:g} s, got {t.dt_max:g} s")
     if s.solver.species_min >= s.solver.species_max:
         raise SceneError("solver.species_min: must be below solver.species_max")
-    if s.ligand.pattern == "file":
-        _check_pattern_file(s.ligand.pattern_file)
     lo, hi = s.solver.species_min, s.solver.species_max
     ic = s.initial
     xi_lo, xi_hi = ic.xi - ic.noise, ic.xi + ic.noise
@@ -501,6 +542,11 @@ def _cross_checks(s: Scene):
     except ValueError as exc:
         raise SceneError(str(exc)) from None
     if cells > MAX_CELLS:
+        m = s.mesh
+        if m.rim_size is not None and m.rim_size < m.cell_size and \
+                dataclasses.replace(s.mesh_spec(), rim_size=None).expected_cell_count() <= MAX_CELLS:
+            raise SceneError(f"mesh.rim_size: {m.rim_size:g} um at the rim gives about {cells:.3g} cells, more than "
+                             f"the limit of {MAX_CELLS:,}; choose a larger rim size")
         raise SceneError(f"mesh.cell_size: {s.mesh.cell_size:g} um gives about {cells:.3g} cells, more than the "
                          f"limit of {MAX_CELLS:,}; choose a larger cell size")
     for x in s.output.snapshot_times:
@@ -508,21 +554,27 @@ def _cross_checks(s: Scene):
             raise SceneError(f"output.snapshot_times: {x:g} s lies outside [0, time.end = {t.end:g} s]")
 
 
-def _check_pattern_file(name: str):
-    """A ``pattern = "file"`` scene needs a readable .npy of finite, non-negative values (one per cell;
-    the count is checked against the mesh when the run starts)."""
-    if not name:
-        raise SceneError("ligand.pattern_file: required when ligand.pattern = 'file'")
+def _check_pattern_file(name: str) -> bytes:
+    """A ``pattern = "file"`` scene needs a readable .npy of finite, non-negative values, not all zero
+    (one per cell; the count is checked against the mesh when the run starts).  Returns the file's bytes."""
+    import io
     try:
-        values = np.load(name, allow_pickle=False)
+        data = Path(name).read_bytes()
     except FileNotFoundError:
         raise SceneError(f"ligand.pattern_file: {name}: no such file") from None
+    except OSError as exc:
+        raise SceneError(f"ligand.pattern_file: {name}: cannot read it ({exc.strerror})") from None
+    try:
+        values = np.load(io.BytesIO(data), allow_pickle=False)
     except (OSError, ValueError, EOFError) as exc:
         raise SceneError(f"ligand.pattern_file: {name}: not a readable .npy array ({exc})") from None
     if not isinstance(values, np.ndarray) or values.ndim != 1 or values.dtype.kind not in "iuf":
         raise SceneError(f"ligand.pattern_file: {name}: expected a 1-D numeric array (one value per cell)")
     if not np.all(np.isfinite(values)) or np.any(values < 0):
         raise SceneError(f"ligand.pattern_file: {name}: values must be finite and >= 0")
+    if not np.any(values > 0):
+        raise SceneError(f"ligand.pattern_file: {name}: all values are zero (the pattern needs a non-zero mean)")
+    return data
 
 
 def _parse_override(text: str):
@@ -552,6 +604,8 @@ def load_scene(path, overrides=()) -> Scene:
         With one line naming the key and what is allowed.
     """
     path = Path(path)
+    if isinstance(overrides, str):
+        overrides = [overrides]          # one override, not one per character
     if not path.is_file():
         raise SceneError(f"{path}: no such scene file")
     try:
@@ -561,12 +615,16 @@ def load_scene(path, overrides=()) -> Scene:
     except UnicodeDecodeError as exc:
         raise SceneError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position {exc.start}); "
                          "save the scene file as UTF-8") from None
+    text = text.removeprefix("\ufeff")       # a byte-order mark some editors write
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
     for text in overrides:
         sec, k, value = _parse_override(text)
+        if (sec, k) == ("ligand", "pattern_file") and isinstance(value, str) and value \
+                and not Path(value).expanduser().is_absolute():
+            value = str(Path.cwd() / value)        # a path on the command line is relative to where it is typed
         data.setdefault(sec, {})
         if not isinstance(data[sec], dict):
             raise SceneError(f"--set {sec}.{k}: [{sec}] is not a table")

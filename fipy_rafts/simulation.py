@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 
 import numpy as np
@@ -18,10 +19,11 @@ import numpy as np
 from .interrupts import Interrupted, deferred_signals, stop_on_signals
 from .ligand import make_ligand
 from .mechanics import MechanicsSolver
-from .mesh import build_mesh
+from .mesh import build_mesh, check_memory
 from .observables import (TIME_SERIES_COLUMNS, StructureFactor, TimeSeriesSummary, cell_adjacency, free_energy,
                           pattern_observables, state_observables)
-from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesWriter,
+from .output import (CheckpointError, CheckpointSchedule, RunDirectory, RunFolderError, TimeSeriesError,
+                     TimeSeriesWriter,
                      read_checkpoint, read_snapshot, read_timeseries, write_checkpoint, write_collection,
                      write_snapshot)
 from .species import SpeciesSolver, initial_cell_xi
@@ -34,12 +36,12 @@ from .wellmixed import solve_well_mixed
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_scene", "Simulation", "RunStopped", "STEP_COLUMNS", "RESTART_MAY_CHANGE", "series_summary"]
+__all__ = ["run_scene", "Simulation", "RunStopped", "SimulationStateError", "STEP_COLUMNS", "RESTART_MAY_CHANGE", "series_summary"]
 
 #: extra time-series columns of spatial runs (solver statistics)
 STEP_COLUMNS = ("sweeps", "mechanics_iterations", "rejected", "error_estimate", "wall_time")
 #: scene keys that may change between a run and its restart
-RESTART_MAY_CHANGE = ("time.end", "output.snapshot_times", "output.snapshot_interval", "output.animation",
+RESTART_MAY_CHANGE = ("scene.description", "time.end", "output.snapshot_times", "output.snapshot_interval", "output.animation",
                       "output.figures", "output.vtu",
                       "output.checkpoint_interval", "output.checkpoint_wall_interval", "output.log_interval",
                       "output.directory")
@@ -49,6 +51,11 @@ CHECKPOINT_METADATA = ("t", "dt_prev", "sweeps_total", "next_snapshot", "next_ch
 
 class RunStopped(RuntimeError):
     """The run stopped early; the message is the diagnosis, the last good state is saved."""
+
+
+class SimulationStateError(RuntimeError):
+    """A :class:`Simulation` method called out of its lifecycle (``step()`` before ``initialise()`` or
+    after ``done``)."""
 
 
 def snapshot_times(scene) -> list[float]:
@@ -212,8 +219,11 @@ class Simulation:
         if restart:
             self._restore()
             self._capture()
-            self.writer = TimeSeriesWriter(self.run.timeseries_path, columns, restart_time=self.stepper.t) \
-                if self.run else None
+            try:
+                self.writer = TimeSeriesWriter(self.run.timeseries_path, columns, restart_time=self.stepper.t,
+                                               complete=True) if self.run else None
+            except TimeSeriesError as exc:
+                raise RunFolderError(str(exc)) from None
         else:
             self.controller.start(self.stepper.state_vector())
             self.writer = TimeSeriesWriter(self.run.timeseries_path, columns) if self.run else None
@@ -270,7 +280,7 @@ class Simulation:
         """The run folder's checkpoint, refused (:class:`RunFolderError`) unless it was written for
         this scene and holds finite fields of this mesh's size at a time within the run."""
         try:
-            ck = read_checkpoint(self.run.checkpoint_path, self.scene_text)
+            ck = read_checkpoint(self.run.checkpoint_path, self.scene_text, also_ignore=RESTART_MAY_CHANGE)
         except CheckpointError as exc:
             raise RunFolderError(str(exc)) from None
         path = self.run.checkpoint_path
@@ -285,6 +295,20 @@ class Simulation:
         bad = [k for k, v in ck.items() if not np.all(np.isfinite(v))]
         if bad:
             raise RunFolderError(f"{path}: non-finite values in {', '.join(sorted(bad))}")
+        floats = [k for k in ("species_xi", "species_zeta", "stepper_phi", "stepper_t")
+                  if np.asarray(ck[k]).dtype != np.float64]
+        if floats:
+            raise RunFolderError(f"{path}: {', '.join(floats)} not stored as float64 (a converted copy?); "
+                                 "restart refused")
+        lo, hi = self.scene.solver.species_min, self.scene.solver.species_max
+        for key in ("species_xi", "species_zeta"):
+            v = np.asarray(ck[key])
+            if v.min() < lo or v.max() > hi:
+                raise RunFolderError(f"{path}: {key} spans [{v.min():.6g}, {v.max():.6g}], outside the species "
+                                     f"range [{lo:g}, {hi:g}] a run can reach; restart refused")
+        if np.asarray(ck["stepper_phi"]).min() <= 0:
+            raise RunFolderError(f"{path}: stepper_phi has values <= 0 (a thickness must be positive); "
+                                 "restart refused")
         t = float(ck["stepper_t"])
         if not 0 <= t <= self.scene.time.end:
             raise RunFolderError(f"{path}: checkpoint at t = {t:g} s lies outside [0, time.end = "
@@ -312,6 +336,12 @@ class Simulation:
         same_snapshots = m.get("snapshot_times") == list(self.snapshot_times)
         self.next_snapshot = m["next_snapshot"] if same_snapshots else \
             int(np.searchsorted(self.snapshot_times, self.t + 1e-9, side="right"))
+        if not same_snapshots:
+            earlier = set(m.get("snapshot_times") or ())
+            skipped = [x for x in self.snapshot_times[:self.next_snapshot] if x not in earlier]
+            if skipped:
+                log.warning("snapshot times %s lie before the checkpoint's t = %.6g s: no snapshot is written "
+                            "for them", ", ".join(f"{x:g} s" for x in skipped), self.stepper.t)
         self.checkpoints.next_time = m["next_checkpoint"]
         log.info("restarted from t = %.6g s (%d steps)", self.stepper.t, self.accepted)
 
@@ -344,6 +374,10 @@ class Simulation:
     def step(self):
         """Take one accepted step (the controller retries rejected ones); raises RunStopped on failure."""
 
+        if self.stepper is None:
+            raise SimulationStateError("Simulation.step(): call initialise() first")
+        if self.done:
+            raise SimulationStateError(f"Simulation.step(): the run is done (t = {self.t:g} s = time.end)")
         T = self.scene.time
         target = self.snapshot_times[self.next_snapshot] if self.next_snapshot < len(self.snapshot_times) else T.end
         t0 = time.perf_counter()
@@ -573,10 +607,15 @@ def run_scene(scene, outdir, restart: bool = False, overwrite: bool = False) -> 
         The run stopped with a diagnosis (last good state checkpointed).
     """
     wall = time.perf_counter()
+    if isinstance(scene, (str, os.PathLike)):
+        from .scene import load_scene
+        scene = load_scene(scene)            # a path, as load_scene takes
     check_rest_state(scene)
     model = scene.scene.model
     if model == "well-mixed" and restart:
         raise RunFolderError(f"{outdir}: a well-mixed run has no checkpoint to resume; run it again")
+    if model != "well-mixed":
+        check_memory(scene.mesh_spec())
     mesh = build_mesh(scene.mesh_spec()) if model != "well-mixed" else None
     run = RunDirectory(outdir)
     with stop_on_signals(), run.session(restart=restart, overwrite=overwrite):

@@ -7,6 +7,7 @@ Layout of a sweep's output folder::
     <output>/summary.csv        one row per run: label, study keys, case, seed, status, resumed,
                                 wall time, every summary observable of run_scene, diagnosis, folder
     <output>/study.png          the study figure (plots.plot_study)
+    <output>/.lock              while a sweep uses the folder (output.RunLock): a second sweep is refused
 
 Executors
     ``workers = 0``: every run in this process, one after the other (tests,
@@ -25,7 +26,9 @@ Resuming
     short (status ``interrupted``, or ``running`` after a killed worker or job)
     restarts from its checkpoint.  Any other run (never started, stopped,
     failed, or written for another scene) runs from the start.  One sweep at a
-    time per output folder.
+    time per output folder (a lock, as a run takes).  The summary is rebuilt
+    from the run folders' provenance: a run whose folder says "completed" for
+    its scene is completed in the summary, whatever its worker reported.
 
 Failures
     :class:`simulation.RunStopped` gives status ``stopped``; any other exception
@@ -47,12 +50,12 @@ import json
 import logging
 import math
 import os
-import shutil
 import time
 import traceback
 from pathlib import Path
 
-from .output import RunDirectory, RunFolderError, atomic_write_text, scene_hash
+from .output import (RunDirectory, RunFolderError, RunLock, atomic_write_bytes, atomic_write_text,
+                     check_output_folder, scene_hash)
 from .plots import plot_study
 from .simulation import RunStopped, run_scene
 from .study import Study, StudyRun, default_output
@@ -60,7 +63,7 @@ from .study import Study, StudyRun, default_output
 log = logging.getLogger(__name__)
 
 __all__ = ["run_study", "execute_run", "SweepResult", "RunRecord", "summary_columns", "read_summary",
-           "WORKER_ENVIRONMENT"]
+           "WORKER_ENVIRONMENT", "SchedulerError"]
 
 #: environment of every worker process (set before it starts, so numpy's BLAS sees it)
 WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -126,10 +129,13 @@ def execute_run(scene, folder, restart: bool = False) -> dict:
     except Exception as exc:  # any failure of one run is recorded, the sweep goes on
         wall = time.perf_counter() - t0
         diagnosis = f"{type(exc).__name__}: {exc}"
-        folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(folder / "error.txt", traceback.format_exc())
-        if (folder / RunDirectory.PROVENANCE).is_file():
-            RunDirectory(folder).finish(wall, "failed", diagnosis)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(folder / "error.txt", traceback.format_exc())
+            if (folder / RunDirectory.PROVENANCE).is_file():
+                RunDirectory(folder).finish(wall, "failed", diagnosis)
+        except (OSError, ValueError) as write_exc:   # disk full: the failure is still recorded in the summary
+            log.error("run %s: could not write error.txt (%s)", folder.name, write_exc)
         log.error("run %s failed: %s", folder.name, diagnosis)
         return {"status": "failed", "wall_time_s": wall, "summary": {}, "diagnosis": diagnosis,
                 "environment": environment}
@@ -157,8 +163,10 @@ def _earlier_run(run: StudyRun, folder: Path) -> tuple[RunRecord | None, bool]:
         return None, False
     session = prov.get("session", {})
     if session.get("status") == "completed":
+        # provenance.json is strict JSON: a NaN observable reads back as null
         return RunRecord(run=run, status="completed", wall_time_s=float(session.get("wall_time_s") or math.nan),
-                         summary=dict(prov.get("summary", {})), resumed=True), False
+                         summary={k: (math.nan if v is None else v) for k, v in prov.get("summary", {}).items()},
+                         resumed=True), False
     restart = (session.get("status") in RESUMABLE and run.scene.scene.model != "well-mixed"
                and (folder / "checkpoint.npz").is_file())
     return None, restart
@@ -178,7 +186,12 @@ def _dask_client(workers: int | None, scheduler: str | None):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SchedulerError(f"--scheduler {scheduler}: no dask scheduler answered within "
+                                 f"{SCHEDULER_TIMEOUT:g} s ({type(exc).__name__}); is it running?") from None
+        with client:
             yield client
         return
     environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENVIRONMENT}
@@ -189,22 +202,46 @@ def _dask_client(workers: int | None, scheduler: str | None):
         yield client
 
 
+#: times a run whose worker was lost is submitted again (from its checkpoint when it has one)
+WORKER_RETRIES = 2
+
+
+def _retry_of(run: StudyRun, folder: Path) -> bool | None:
+    """After its worker was lost: None when the run cannot be retried, else whether to restart from its
+    checkpoint (it got as far as one) rather than from the start (it never started, or wrote nothing)."""
+    earlier, restart = _earlier_run(run, folder)
+    if earlier is not None:
+        return None                           # it completed after all (the summary reads its provenance)
+    return restart                            # cut short with a checkpoint: resume; else from the start
+
+
 def _on_dask(tasks, client, progress):
     from distributed import as_completed
 
-    futures = {client.submit(execute_run, run.scene, str(folder), restart, pure=False): run
+    futures = {client.submit(execute_run, run.scene, str(folder), restart, pure=False): (run, folder, 0)
                for run, folder, restart in tasks}
     progress.threads = max(sum(client.nthreads().values()), 1)
     log.info("dask: %d runs on %d worker threads (scheduler %s)", len(futures), progress.threads,
              client.scheduler.address)
-    for future in as_completed(futures):
-        run = futures[future]
+    pending = as_completed(list(futures))
+    for future in pending:
+        run, folder, attempt = futures.pop(future)
         try:
             result = future.result()
         except Exception as exc:  # the worker died (killed, out of memory): the others go on
+            restart = _retry_of(run, Path(folder)) if attempt < WORKER_RETRIES else None
+            future.release()
+            if restart is not None:
+                log.warning("run %s: its worker was lost (%s); submitted again%s", run.label,
+                            type(exc).__name__, " from its checkpoint" if restart else "")
+                again = client.submit(execute_run, run.scene, str(folder), restart, pure=False)
+                futures[again] = (run, folder, attempt + 1)
+                pending.add(again)
+                continue
             result = {"status": "failed", "wall_time_s": math.nan, "summary": {},
                       "diagnosis": f"worker lost: {type(exc).__name__}: {exc}", "environment": {}}
-        future.release()
+        else:
+            future.release()
         yield run, result
 
 
@@ -329,9 +366,56 @@ def run_study(study: Study, output=None, workers: int | None = None, scheduler: 
         Write ``study.png`` (:func:`fipy_rafts.plots.plot_study`).
     """
     output = Path(output) if output is not None else default_output(study)
-    output.mkdir(parents=True, exist_ok=True)
-    if study.path.is_file():
-        shutil.copyfile(study.path, output / "study.toml")
+    check_output_folder(output)               # before anything is created or computed
+    if scheduler:
+        _check_scheduler_address(scheduler)
+    created = not output.exists()
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunFolderError(f"{output}: cannot create the folder ({exc.strerror})") from None
+    try:
+        with RunLock(output, what="sweep"):   # one sweep per folder (the lock goes with its owner, even killed)
+            return _run_study_locked(study, output, workers, scheduler, figure)
+    finally:
+        if created:                           # a sweep refused before it wrote anything leaves no folder
+            with contextlib.suppress(OSError):
+                output.rmdir()
+
+
+class SchedulerError(ValueError):
+    """A dask scheduler address that does not parse, or a scheduler that does not answer."""
+
+
+#: seconds to wait for a dask scheduler to answer
+SCHEDULER_TIMEOUT = 10.0
+_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+
+
+def _check_scheduler_address(address: str):
+    """Refuse an address that is not ``scheme://host:port`` (:class:`SchedulerError`)."""
+    scheme, sep, rest = str(address).partition("://")
+    host, colon, port = rest.rpartition(":")
+    if not sep or scheme not in _SCHEMES or (scheme != "inproc" and (not colon or not host or not port.isdigit()
+                                                                     or not 0 < int(port) < 65536)):
+        raise SchedulerError(f"--scheduler {address}: not a dask scheduler address; expected "
+                             "scheme://host:port, e.g. tcp://127.0.0.1:8786 (schemes: "
+                             f"{', '.join(_SCHEMES)})")
+
+
+def _from_provenance(rec: RunRecord, output: Path) -> RunRecord:
+    """``rec``, or the completed record its run folder's provenance holds for the same scene (a worker lost
+    after its run completed, a run another process finished): the summary says what the folders say."""
+    if rec.status == "completed":
+        return rec
+    earlier, _ = _earlier_run(rec.run, _run_folder(output, rec.run))
+    if earlier is None:
+        return rec
+    earlier.resumed = rec.resumed
+    return earlier
+
+
+def _run_study_locked(study: Study, output: Path, workers, scheduler, figure) -> SweepResult:
     summary_path = output / "summary.csv"
     records: dict[str, RunRecord] = {}
     tasks = []
@@ -346,25 +430,17 @@ def run_study(study: Study, output=None, workers: int | None = None, scheduler: 
              len(study.runs), len(records), len(tasks), sum(t[2] for t in tasks), output)
 
     def ordered():
-        return [records[r.label] for r in study.runs if r.label in records]
+        return [_from_provenance(records[r.label], output) for r in study.runs if r.label in records]
 
-    if tasks:
-        if workers is None and scheduler is None:
-            workers = os.cpu_count() or 1
-        progress = _Progress(len(tasks), len(records), threads=1)
-        with contextlib.ExitStack() as stack:
-            if scheduler or workers:
-                client = stack.enter_context(_dask_client(workers, scheduler))
-                results = _on_dask(tasks, client, progress)
-            else:
-                results = _in_process(tasks)
-            for run, result in results:
-                rec = RunRecord(run=run, status=result["status"], wall_time_s=result["wall_time_s"],
-                                summary=dict(result["summary"]), diagnosis=result["diagnosis"],
-                                environment=dict(result["environment"]))
-                records[run.label] = rec
-                progress.update(rec)
-                _write_summary(study, ordered(), summary_path, output)
+    try:
+        _execute(study, output, tasks, records, workers, scheduler, ordered, summary_path)
+    except KeyboardInterrupt as exc:          # SIGINT or SIGTERM (Interrupted): the workers are gone now
+        name = getattr(exc, "name", "SIGINT")
+        _mark_interrupted([folder for _, folder, _ in tasks],
+                          f"{name}: the sweep was interrupted; run the sweep again to resume from the checkpoint")
+        with contextlib.suppress(OSError):
+            _write_summary(study, ordered(), summary_path, output)
+        raise
     final = ordered()
     _write_summary(study, final, summary_path, output)
     figure_path = None
@@ -375,3 +451,43 @@ def run_study(study: Study, output=None, workers: int | None = None, scheduler: 
              sum(r.resumed for r in final), len(final) - n_ok, summary_path)
     return SweepResult(study=study, output=output, records=final, summary_path=summary_path,
                        figure_path=figure_path)
+
+
+def _mark_interrupted(folders, message: str):
+    """Record "interrupted" for each run folder whose provenance still says "running" and whose lock no
+    process holds any more (its worker was stopped with the sweep)."""
+    for folder in folders:
+        folder = Path(folder)
+        if not (folder / RunDirectory.PROVENANCE).is_file():
+            continue                          # never started: nothing to record
+        try:
+            with RunLock(folder):
+                run = RunDirectory(folder)
+                session = run.read_provenance().get("session", {})
+                if session.get("status") == "running":
+                    run.finish(float(session.get("wall_time_s") or 0.0), "interrupted", message)
+        except (RunFolderError, OSError, ValueError, AttributeError):
+            continue                          # still held, or unreadable: the next session records it
+
+
+def _execute(study, output, tasks, records, workers, scheduler, ordered, summary_path):
+    with contextlib.ExitStack() as stack:
+        results = ()
+        if tasks:
+            if workers is None and scheduler is None:
+                workers = os.cpu_count() or 1
+            progress = _Progress(len(tasks), len(records), threads=1)
+            if scheduler or workers:          # connected before anything is written
+                client = stack.enter_context(_dask_client(workers, scheduler))
+                results = _on_dask(tasks, client, progress)
+            else:
+                results = _in_process(tasks)
+        if study.path.is_file():
+            atomic_write_bytes(output / "study.toml", study.path.read_bytes())
+        for run, result in results:
+            rec = RunRecord(run=run, status=result["status"], wall_time_s=result["wall_time_s"],
+                            summary=dict(result["summary"]), diagnosis=result["diagnosis"],
+                            environment=dict(result["environment"]))
+            records[run.label] = rec
+            progress.update(rec)
+            _write_summary(study, ordered(), summary_path, output)

@@ -31,12 +31,33 @@ from .provenance import git_commit, now, package_versions, scene_hash
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunDirectory", "RunLock", "RunFolderError", "SESSION_STATES"]
+__all__ = ["RunDirectory", "RunLock", "RunFolderError", "SESSION_STATES", "check_output_folder"]
 
 
 class RunFolderError(RuntimeError):
     """A run folder that cannot be used as asked (in use, holds another run's results, not a
     writable folder, no usable checkpoint); the folder was left as it was."""
+
+
+def check_output_folder(path) -> Path:
+    """Refuse (:class:`RunFolderError`) an output folder that cannot be used, without creating anything:
+    a file in its place, a folder that is not writable, or one that cannot be created (its first existing
+    parent is a file or not writable)."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise RunFolderError(f"{path}: exists and is not a folder")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise RunFolderError(f"{path}: cannot write there (permission denied)")
+        return path
+    parent = path.absolute().parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise RunFolderError(f"{path}: cannot create the folder ({parent} is not a folder)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RunFolderError(f"{path}: cannot create the folder (permission denied in {parent})")
+    return path
 
 
 #: session states recorded in provenance.json
@@ -57,9 +78,10 @@ class RunLock:
 
     NAME = ".lock"
 
-    def __init__(self, folder):
+    def __init__(self, folder, what: str = "run"):
         self.folder = Path(folder)
         self.path = self.folder / self.NAME
+        self.what = what
         self._fd = None
 
     def _owner(self) -> str:
@@ -70,7 +92,7 @@ class RunLock:
             return "owner unknown"
 
     def _refuse(self):
-        raise RunFolderError(f"{self.folder}: in use by another run ({self._owner()}); wait for it to "
+        raise RunFolderError(f"{self.folder}: in use by another {self.what} ({self._owner()}); wait for it to "
                              "end or choose another --output")
 
     def _open(self) -> int:
@@ -98,8 +120,14 @@ class RunLock:
 
     def acquire(self) -> "RunLock":
         fd = self._open()
-        os.ftruncate(fd, 0)
-        os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": now()}).encode())
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": now()}).encode())
+        except OSError as exc:              # disk full: no empty lock file left behind
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+            os.close(fd)
+            raise RunFolderError(f"{self.folder}: cannot write there ({exc.strerror})") from None
         self._fd = fd
         return self
 
@@ -205,10 +233,17 @@ class RunDirectory:
                                  "choose one")
         if self.path.exists() and not self.path.is_dir():
             raise RunFolderError(f"{self.path}: exists and is not a folder")
-        created = not self.path.exists()
+        created = []                         # the folders this session creates, innermost first
+        for p in [self.path, *self.path.parents]:
+            if p.exists():
+                break
+            created.append(p)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
+            for p in created:
+                with contextlib.suppress(OSError):
+                    p.rmdir()
             raise RunFolderError(f"{self.path}: cannot create the folder ({exc.strerror})") from None
         try:
             with RunLock(self.path), self._sweeping_temporaries():
@@ -224,9 +259,11 @@ class RunDirectory:
                     self.clear()
                 yield self
         finally:
-            if created:
-                with contextlib.suppress(OSError):
-                    self.path.rmdir()
+            for p in created:                # a refused or empty session leaves no folder, nor its parents
+                try:
+                    p.rmdir()
+                except OSError:
+                    break
 
     # file names
     @property
