@@ -1,6 +1,6 @@
 """Profile of one coupled step of the staggered stepper, per part, in time windows of the run.
 
-Runs ``runs/reference.toml`` (or SCENE) with low-overhead timers (``time.perf_counter`` and
+Runs ``runs/convergence.toml`` (or SCENE) with low-overhead timers (``time.perf_counter`` and
 ``time.process_time`` accumulators) wrapped around the parts of a step by this script alone (the
 package is not changed, the results are the same); each timer counts its own time only (its
 children's are subtracted).  Parts:
@@ -214,7 +214,7 @@ def table(sim, marks, total, scene_path, overrides):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("scene", nargs="?", default=str(Path(__file__).with_name("reference.toml")))
+    p.add_argument("scene", nargs="?", default=str(Path(__file__).with_name("convergence.toml")))
     p.add_argument("--windows", nargs="+", type=float, default=[0.0, 300.0, 600.0, 3600.0],
                    help="window edges in s (the run ends at the last)")
     p.add_argument("--set", dest="overrides", action="append", default=[])
