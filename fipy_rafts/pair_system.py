@@ -207,19 +207,24 @@ class PairSystem:
             if not (reuse and self.direct.factorized):
                 self.direct.factorize(A)
             A = self.direct.matrix
-            x = self.direct.solve(b)
-            r = np.max(np.abs(b - A @ x))
-            scale = np.max(np.abs(b)) + 1e-300
-            if r > REFINED_RESIDUAL_LIMIT * scale:
-                log.debug("pair solve: refined residual %.2e with diagonal pivots; refactorising with "
-                          "threshold pivoting", r / scale)
-                x = self._pivoting.factorize(A).solve(b)
+            x, _ = self._checked(A, b, self.direct.solve(b))
         except DirectSolverError as exc:
             raise PairSolveError(f"the (n, psi) direct solve failed: {exc}") from None
         finally:
             self.factor_seconds += time.perf_counter() - t0
         x = x[self.iperm]
         return x[0::2], x[1::2]
+
+    def _checked(self, A, b, x):
+        """(x, True), or the threshold-pivoting solution and False when the refined residual of the
+        diagonal-pivot solution x is not at round-off."""
+        r = np.max(np.abs(b - A @ x))
+        scale = np.max(np.abs(b)) + 1e-300
+        if r > REFINED_RESIDUAL_LIMIT * scale:
+            log.debug("pair solve: refined residual %.2e with diagonal pivots; refactorising with "
+                      "threshold pivoting", r / scale)
+            return self._pivoting.factorize(A).solve(b), False
+        return x, True
 
     def solve_from(self, A, b, n, psi, slot):
         """Solve A y = b (solve order) starting from the iterate (n, ψ) with the kept factor of
@@ -253,15 +258,7 @@ class PairSystem:
             entry[1] = False
             direct = entry[0]
             direct.factorize(A)
-            x = direct.solve(b)
-            r = np.max(np.abs(b - A @ x))
-            scale = np.max(np.abs(b)) + 1e-300
-            if r > REFINED_RESIDUAL_LIMIT * scale:
-                log.debug("pair solve: refined residual %.2e with diagonal pivots; refactorising with "
-                          "threshold pivoting", r / scale)
-                x = self._pivoting.factorize(A).solve(b)
-            else:
-                entry[1] = True
+            x, entry[1] = self._checked(A, b, direct.solve(b))
             self.kept_stats["factorized"] += 1
         except DirectSolverError as exc:
             if entry is not None:
