@@ -59,25 +59,36 @@ def scene_path(tmp_path_factory):
     return path
 
 
+def _interrupt_at_accept_then_resume(tmp_path, monkeypatch, scene_text, call, check_checkpoint):
+    """Run ``scene_text`` uninterrupted, then again with SIGINT after the ``call``-th accepted step;
+    ``check_checkpoint(ck)`` asserts what the checkpoint holds at the interrupt; the resumed run must
+    equal the uninterrupted one row by row."""
+    path = tmp_path / "scene.toml"
+    path.write_text(scene_text)
+    reference = (tmp_path / "reference", run_scene(load_scene(path), tmp_path / "reference"))
+    folder = tmp_path / "run"
+    with monkeypatch.context() as m:
+        raise_signal_on_call(m, StaggeredStepper, "accept", call, signal.SIGINT)
+        with pytest.raises(Interrupted):
+            run_scene(load_scene(path), folder)
+    with np.load(folder / "checkpoint.npz") as ck:
+        check_checkpoint(ck)
+    run_scene(load_scene(path), folder, restart=True)
+    assert_same_run(folder, reference, ["interrupted", "completed"])
+
+
 def test_resume_with_the_modified_mechanics_newton(tmp_path, monkeypatch):
     # the modified Newton keeps its Jacobian factor across steps: the checkpoint holds its
     # linearisation point and loads (without them a resumed run differed by 2e-10 and in its
     # iteration counts), and the resumed run rebuilds the same factor; the species keep theirs
     # within a step only
-    path = tmp_path / "modified.toml"
-    path.write_text(SCENE.replace('mechanics_newton = "exact"', 'mechanics_newton = "modified"'))
-    reference = (tmp_path / "reference", run_scene(load_scene(path), tmp_path / "reference"))
-    folder = tmp_path / "run"
-    with monkeypatch.context() as m:
-        raise_signal_on_call(m, StaggeredStepper, "accept", 5, signal.SIGINT)
-        with pytest.raises(Interrupted):
-            run_scene(load_scene(path), folder)
-    with np.load(folder / "checkpoint.npz") as ck:      # the kept states are not empty at the interrupt
-        for name in ("mechanics_kept_x",):
-            kept = [k for k in ck.files if k.endswith(name)]
-            assert kept and ck[kept[0]].size > 0 and np.any(ck[kept[0]] != 0), name
-    run_scene(load_scene(path), folder, restart=True)
-    assert_same_run(folder, reference, ["interrupted", "completed"])
+    def kept_state_not_empty(ck):
+        kept = [k for k in ck.files if k.endswith("mechanics_kept_x")]
+        assert kept and ck[kept[0]].size > 0 and np.any(ck[kept[0]] != 0), "mechanics_kept_x"
+
+    _interrupt_at_accept_then_resume(tmp_path, monkeypatch,
+                                     SCENE.replace('mechanics_newton = "exact"', 'mechanics_newton = "modified"'),
+                                     5, kept_state_not_empty)
 
 
 def test_resume_carries_the_kept_secant_columns(tmp_path, monkeypatch):
@@ -85,18 +96,13 @@ def test_resume_carries_the_kept_secant_columns(tmp_path, monkeypatch):
     sweeps a step) the checkpoint written at the interrupt holds them (asserted: the default scene's
     two sweeps a step form none), and the resumed run equals the uninterrupted one row by row (with the
     columns left out of the checkpoint, it does not)."""
-    path = tmp_path / "columns.toml"
-    path.write_text(SCENE.replace('coupling = "anderson-reuse"', 'coupling = "anderson-reuse"\ncoupling_tolerance = 1e-9'))
-    reference = (tmp_path / "reference", run_scene(load_scene(path), tmp_path / "reference"))
-    folder = tmp_path / "run"
-    with monkeypatch.context() as m:
-        raise_signal_on_call(m, StaggeredStepper, "accept", 9, signal.SIGINT)
-        with pytest.raises(Interrupted):
-            run_scene(load_scene(path), folder)
-    with np.load(folder / "checkpoint.npz") as ck:
+    def columns_kept(ck):
         assert int(ck["state_accelerator_count"]) >= 1 and ck["state_accelerator_dR0"].shape[1] >= 1
-    run_scene(load_scene(path), folder, restart=True)
-    assert_same_run(folder, reference, ["interrupted", "completed"])
+
+    _interrupt_at_accept_then_resume(tmp_path, monkeypatch,
+                                     SCENE.replace('coupling = "anderson-reuse"',
+                                                   'coupling = "anderson-reuse"\ncoupling_tolerance = 1e-9'),
+                                     9, columns_kept)
 
 
 @pytest.fixture(scope="module")
