@@ -150,7 +150,10 @@ def test_sigterm_to_an_in_process_sweep_is_like_sigint(tmp_path):
     import sys
     import time
     from test_faults import TINY, write_scene
-    write_scene(tmp_path, TINY.replace('end = "2 s"', 'end = "2000 s"'))
+    # steps of 0.01 s: the first run needs some 20 s of stepping before its xi leaves the allowed range, so the
+    # signal falls inside it (with 1 s steps it stopped within a second on a fast machine: CI of 2026-12-21)
+    write_scene(tmp_path, TINY.replace('end = "2 s"', 'end = "2000 s"').replace('dt_initial = "1 s"',
+                                                                              'dt_initial = "0.01 s"'))
     path = tmp_path / "study.toml"
     path.write_text("[study]\nname = 's'\nbase = 'tiny.toml'\n[grid]\ninitial.xi = [0.1, 0.2]\n")
     out = tmp_path / "out"
