@@ -119,3 +119,36 @@ def test_full_relation_rest_state_finding():
     stiff = analyze_scene(scene_from_dict({"parameters": {"young_modulus": 13, "coupling_reference_modulus": 8.4}}),
                           xi_values=[0.1])
     assert not stiff["rest"]["stable"]  # the margin: 8.43 MPa is the smallest stable reference at E = 13
+
+
+def test_closed_form_largest_real_part_matches_lapack():
+    """The 2×2 closed form of the growth rate's eigenvalue against numpy's eigvals, real and complex
+    pairs, of either sign, including the scales of the growth matrix (1e-8 .. 1e2 /s)."""
+    from fipy_rafts.stability import _lambda_max
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(4000, 2, 2)) * 10.0 ** rng.uniform(-8, 2, size=(4000, 1, 1))
+    expected = np.max(np.real(np.linalg.eigvals(M)), axis=-1)
+    scale = np.max(np.abs(M), axis=(-1, -2))
+    assert np.any(np.iscomplex(np.linalg.eigvals(M)))
+    np.testing.assert_allclose(_lambda_max(M) / scale, expected / scale, rtol=0, atol=1e-12)
+
+
+def test_linear_cells_match_the_brute_force_rule():
+    """A cell is linear when its own gradient is small and no steep cell lies within its fastest
+    wavelength: the bounded tree search gives the same mask as all pairwise distances."""
+    from fipy_rafts.stability import GrowthRateLimit, LINEAR_GRADIENT_LIMIT
+    scene = scene_from_dict({"scene": {"name": "t"}})
+    rng = np.random.default_rng(7)
+    centers = rng.uniform(-6, 6, size=(1500, 2))
+    xi = rng.uniform(0.2, 0.5, size=1500)          # unstable states: fastest wavelengths 1.2-2.7 um
+    zeta = rng.uniform(0.3, 0.5, size=1500)
+    grad = np.where(np.hypot(*centers.T) < 2.0, 3.0, 0.1) * rng.uniform(0.5, 1.5, size=1500)
+    limit = GrowthRateLimit.from_scene(scene, viscosity=1e-4, centers=centers)
+    mask = limit.linear_cells(xi, zeta, grad)
+    steep = grad >= LINEAR_GRADIENT_LIMIT
+    wavelength = np.array([limit._node(i, j)[1] for i, j in zip(np.rint(xi / 0.01), np.rint(zeta / 0.01))])
+    nearest = np.min(np.hypot(*(centers[:, None, :] - centers[None, steep, :]).transpose(2, 0, 1)), axis=1)
+    brute = ~steep & (nearest > wavelength)
+    near = ~steep & (nearest < 1.5 * wavelength)
+    assert 0 < np.sum(near & mask) and 0 < np.sum(near & ~mask)   # cells on both sides of their wavelength
+    np.testing.assert_array_equal(mask, brute)
