@@ -357,15 +357,23 @@ def fig3CD(sw: Sweep, out: Path, others):
     rows = _combine(sw, weak, lambda s, r: abs(s.value(r, "parameters.young_modulus") - 5.0) < 1e-9,
                     keys=("viscosity.eta0",))
     by_eta = defaultdict(list)
+    whole_run = set()
     for r in rows:
+        r = _thickening_over_the_run(r)
+        if r.get("_whole_run"):
+            whole_run.add(r["viscosity.eta0"])
         by_eta[r["viscosity.eta0"]].append(r)
     etas = sorted(by_eta)
-    body = [[_eta_label(e), len(by_eta[e]), _stat(by_eta[e], "activation_time", "{:.0f}"),
+    body = [[_eta_label(e) + (" (†)" if e in whole_run else ""), len(by_eta[e]),
+             _stat(by_eta[e], "activation_time", "{:.0f}"),
              _stat(by_eta[e], "max_phi_after_creep", "{:.3f}"), _stat(by_eta[e], "max_phi_after_creep_time", "{:.0f}"),
              _stat(by_eta[e], "raft_duration_longest", "{:.0f}"), f"{_at(sw, by_eta[e], 'phi_max', 3600.0):.3f}",
              _contrast_cell(by_eta[e])] for e in etas]
     table = _markdown(["case", "seeds", "activation [s]", "max φ", "t(max φ) [s]", "longest raft interval [s]",
                        "max φ at 3600 s", CONTRAST_HEADER], body)
+    if whole_run:
+        table += ("\n\n(†) the membrane's creep under the outer pressure outlasts the run (creep time "
+                  "η/G beyond its end), so there is no 'after the creep': max φ and its time are over the whole run.")
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
     t_grid = np.linspace(0, 3600, 721)
     for e in etas:
@@ -400,6 +408,17 @@ def fig3CD(sw: Sweep, out: Path, others):
          ", ".join(f"{v:.3f}" for v in late)),
     ]
     return fig, table, claims
+
+
+def _thickening_over_the_run(row):
+    """The row with max φ after the initial creep, or, where the creep outlasts the run (a tough
+    membrane: no time after it), max φ over the whole run, marked ``_whole_run``."""
+    after = row.get("max_phi_after_creep")
+    if isinstance(after, float) and math.isfinite(after):
+        return row
+    row = dict(row, max_phi_after_creep=row.get("max_phi"), max_phi_after_creep_time=row.get("max_phi_time"))
+    row["_whole_run"] = True
+    return row
 
 
 def _mean_series_any(sw, rows, column, t_grid):
