@@ -440,6 +440,30 @@ def compare_ensemble(scene, ladder=DEFAULT_LADDER, solvers=("staggered", "monoli
     return records
 
 
+def rereference(records, reference_records, observables=ENSEMBLE_OBSERVABLES):
+    """The ``records`` of :func:`compare_ensemble` with their errors taken against other reference
+    runs: the records of ``reference_records`` marked ``reference`` (one per seed, e.g. a monolithic
+    reference where ``records`` had a staggered one), which replace the old reference records.  So
+    one set of rungs is judged against either reference without running the rungs twice."""
+    refs = {}
+    for r in reference_records:
+        if r["reference"]:
+            if r["seed"] in refs:
+                raise ValueError(f"rereference: two reference runs for seed {r['seed']}")
+            refs[r["seed"]] = r
+    out = [dict(r) for r in refs.values()]
+    for r in records:
+        if r["reference"]:
+            continue
+        if r["seed"] not in refs:
+            raise ValueError(f"rereference: no reference run for seed {r['seed']}")
+        r = dict(r)
+        for name in observables:
+            r[f"{name}_err"] = relative_error(float(r.get(name, math.nan)), float(refs[r["seed"]].get(name, math.nan)))
+        out.append(r)
+    return out
+
+
 def aggregate_ensemble(records, observables=ENSEMBLE_OBSERVABLES):
     """Per (solver, rung): runs, completed runs, wall time, each observable and its error as
     (mean, 95 % CI half width) over the seeds (:func:`~fipy_rafts.observables.mean_confidence_interval`).
@@ -489,8 +513,9 @@ def wall_at_error(points, error) -> float:
     return math.nan
 
 
-def verdict(rows, observables=ENSEMBLE_OBSERVABLES, contender="staggered", baseline="monolithic"):
-    """Speed-up of ``contender`` over ``baseline`` at equal error, per observable.
+def verdict(rows, observables=ENSEMBLE_OBSERVABLES, contender="staggered", baseline="monolithic", cost="wall"):
+    """Speed-up of ``contender`` over ``baseline`` at equal error, per observable; ``cost`` is the
+    time it compares, ``"wall"`` or ``"cpu"`` (CPU time holds on a loaded machine, wall time does not).
 
     For each of the contender's rungs with error e (ensemble mean), the baseline's wall time at e
     (:func:`wall_at_error`: the cheapest baseline rung at least as accurate, or the log–log
@@ -506,7 +531,9 @@ def verdict(rows, observables=ENSEMBLE_OBSERVABLES, contender="staggered", basel
     """
     out, lines = {}, []
     for name in observables:
-        pts = {s: [(r["wall"][0], r[f"{name}_err"][0]) for r in rows if r["solver"] == s and not r["reference"]]
+        if cost not in ("wall", "cpu"):
+            raise ValueError(f"verdict: cost must be 'wall' or 'cpu', not {cost!r}")
+        pts = {s: [(r[cost][0], r[f"{name}_err"][0]) for r in rows if r["solver"] == s and not r["reference"]]
                for s in (contender, baseline)}
         env_c, env_b = _envelope(pts[contender]), _envelope(pts[baseline])
         result = []

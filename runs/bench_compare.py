@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from fipy_rafts.compare import (DEFAULT_LADDER, ENSEMBLE_OBSERVABLES, aggregate_ensemble, compare_ensemble, compare_scene,
+                                rereference,
                                 format_ensemble_table, format_table, format_timing, plot_ensemble_work_precision,
                                 verdict)
 from fipy_rafts.scene import load_scene
@@ -54,6 +55,11 @@ def main(argv=None):
     p.add_argument("--records", default=None, help="observables mode: write the run records to this JSON file")
     p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                    help="observables mode: no runs; aggregate these record files (from --records)")
+    p.add_argument("--reference-only", action="store_true",
+                   help="observables mode: run only the reference runs of the seeds (for --against)")
+    p.add_argument("--against", nargs="+", default=None, metavar="JSON",
+                   help="observables mode with --merge: take the errors against the reference runs of these "
+                        "record files (e.g. a monolithic reference for rungs recorded against a staggered one)")
     p.add_argument("--observables", nargs="+", default=None,
                    help="observables mode: summary observables to compare (default: compare.ENSEMBLE_OBSERVABLES)")
     p.add_argument("--figure", default="results/bench_compare/work_precision_ensemble.png",
@@ -91,6 +97,9 @@ def observables_mode(scene, ladder, args):
     if args.merge:
         records = [rec for path in args.merge for rec in json.loads(Path(path).read_text())["records"]]
         seeds = sorted({r["seed"] for r in records})
+        if args.against:
+            records = rereference(records, [rec for path in args.against
+                                            for rec in json.loads(Path(path).read_text())["records"]], names)
         reference = next((r["solver"] for r in records if r["reference"]), "?")
         refinement = next(((r["cell_factor"], r["tolerance_factor"]) for r in records if r["reference"]), ("?", "?"))
     else:
@@ -98,7 +107,8 @@ def observables_mode(scene, ladder, args):
         seeds = list(range(first, last + 1))
         reference = args.reference
         refinement = tuple(float(x) for x in args.reference_refinement.split(":"))
-        records = compare_ensemble(scene, ladder, tuple(args.solvers), seeds, reference, refinement, names)
+        solvers = () if args.reference_only else tuple(args.solvers)
+        records = compare_ensemble(scene, ladder, solvers, seeds, reference, refinement, names)
         if args.records:
             Path(args.records).parent.mkdir(parents=True, exist_ok=True)
             Path(args.records).write_text(json.dumps({"records": records}, indent=1))
@@ -109,8 +119,10 @@ def observables_mode(scene, ladder, args):
     print(format_ensemble_table(rows, names))
     if {"staggered", "monolithic"} <= {r["solver"] for r in rows}:
         print()
-        for line in verdict(rows, names)[1]:
-            print(line)
+        for cost in ("wall", "cpu"):
+            print(f"at equal error, {cost} time:")
+            for line in verdict(rows, names, cost=cost)[1]:
+                print(line)
     Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
     print(f"figure: {plot_ensemble_work_precision(rows, Path(args.figure), names)}")
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fipy_rafts.compare import (aggregate_ensemble, compare_ensemble, format_ensemble_table,
-                                plot_ensemble_work_precision, relative_error, seed_scene, verdict,
-                                wall_at_error)
+                                plot_ensemble_work_precision, relative_error, rereference, seed_scene,
+                                verdict, wall_at_error)
 from fipy_rafts.scene import load_scene
 
 SCENE = Path(__file__).resolve().parent.parent / "runs" / "agreement.toml"
@@ -51,6 +51,36 @@ def test_aggregate_gives_the_student_t_interval_and_the_verdict_a_known_speed_up
     assert [round(x[3], 9) for x in speed["activation_time"]] == [3.0, 3.0]
     assert "staggered >= 2x faster" in lines[0]
     assert "activation_time" in format_ensemble_table(rows, observables=("activation_time",))
+
+
+def test_rereference_takes_each_seed_s_errors_against_the_other_reference():
+    rungs = [_record("staggered", 2.0, 1.0, {"burst_time": 0.0}, seed) for seed in (1, 2)]
+    for r, value in zip(rungs, (101.0, 204.0)):
+        r["burst_time"] = value
+    old = [dict(_record("staggered", 0.5, 9.0, {"burst_time": 0.0}, s), reference=True, burst_time=100.0) for s in (1, 2)]
+    new = [dict(_record("monolithic", 0.5, 30.0, {"burst_time": 0.0}, s), reference=True, burst_time=b)
+           for s, b in ((1, 110.0), (2, 200.0))]
+    out = rereference(rungs + old, new, observables=("burst_time",))
+    assert sorted((r["solver"], r["reference"]) for r in out) == [("monolithic", True)] * 2 + [("staggered", False)] * 2
+    errs = {r["seed"]: r["burst_time_err"] for r in out if not r["reference"]}
+    assert errs == {1: pytest.approx(9 / 110), 2: pytest.approx(4 / 200)}   # paired by seed, not by order
+    assert rungs[0]["burst_time_err"] == 0.0                                  # the input is not changed
+    with pytest.raises(ValueError, match="no reference run for seed 2"):
+        rereference(rungs, new[:1], observables=("burst_time",))
+
+
+def test_verdict_on_cpu_time_when_the_wall_time_was_loaded():
+    # the monolithic runs took 3x the wall time but the same CPU (a loaded machine): no winner on CPU
+    records = []
+    for seed in (1, 2):
+        for hf, t in ((2.0, 1.0), (1.0, 4.0)):
+            for solver, wall in (("staggered", t), ("monolithic", 3 * t)):
+                records.append(dict(_record(solver, hf, wall, {"burst_time": 1 / t}, seed), cpu=t))
+    rows = aggregate_ensemble(records, observables=("burst_time",))
+    assert "staggered >= 2x faster" in verdict(rows, observables=("burst_time",))[1][0]
+    assert "no clear winner" in verdict(rows, observables=("burst_time",), cost="cpu")[1][0]
+    with pytest.raises(ValueError, match="cost"):
+        verdict(rows, observables=("burst_time",), cost="steps")
 
 
 def test_verdict_reports_no_clear_winner_when_both_cost_the_same():
