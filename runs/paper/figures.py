@@ -568,6 +568,7 @@ def fig7(sw: Sweep, out: Path, others):
                 a.set_title(f"{label}, t = {snap['t']:g} s", fontsize=8)
                 right.colorbar(im, ax=a, shrink=0.7)
     inside = [r for r in rows if 0.5 <= r["phi_Ld"] < 1.0]
+    rho = _spearman(rows)
     most_ordered = rows[0]["ratio_vs_disordered"] if rows else math.nan
     claims = [
         ("the runs span 0.5 ≤ φ_Ld < 1", bool(inside) and min(r["phi_Ld"] for r in rows) <= 0.55 and
@@ -576,7 +577,8 @@ def fig7(sw: Sweep, out: Path, others):
         ("the ratio rises about two-fold from mostly disordered to mostly ordered (1.6–2.5 at the smallest φ_Ld)",
          1.6 <= most_ordered <= 2.5 if math.isfinite(most_ordered) else None,
          f"{most_ordered:.2f} at φ_Ld = {rows[0]['phi_Ld']:.2f}" if rows else "no runs"),
-        ("the ratio grows as φ_Ld falls (Spearman ρ < −0.8)", _spearman_negative(rows), ""),
+        ("the ratio grows as φ_Ld falls (Spearman ρ < −0.8)", rho < -0.8 if math.isfinite(rho) else None,
+         f"ρ = {rho:.2f} over {len(rows)} runs" if math.isfinite(rho) else "fewer than 3 runs"),
         ("rafts more viscous than the matrix (peak η̄_raft/η̄_Ld > 1 in every run with rafts)",
          all(r["raft_matrix_viscosity_ratio_resolved"] > 1 for r in rows if math.isfinite(r["raft_matrix_viscosity_ratio_resolved"])),
          ", ".join(f"{r['raft_matrix_viscosity_ratio_resolved']:.2f}" for r in rows[:3]) + " … (most ordered first)"),
@@ -584,12 +586,12 @@ def fig7(sw: Sweep, out: Path, others):
     return fig, table, claims
 
 
-def _spearman_negative(rows):
+def _spearman(rows) -> float:
+    """Spearman's rank correlation of the viscosity ratio with φ_Ld (NaN for fewer than 3 runs)."""
     if len(rows) < 3:
-        return None
+        return math.nan
     from scipy.stats import spearmanr
-    rho = spearmanr([r["phi_Ld"] for r in rows], [r["ratio_vs_disordered"] for r in rows]).statistic
-    return bool(rho < -0.8)
+    return float(spearmanr([r["phi_Ld"] for r in rows], [r["ratio_vs_disordered"] for r in rows]).statistic)
 
 
 def _nearest_snapshot(sw, row, t):
