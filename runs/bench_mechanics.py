@@ -34,6 +34,7 @@ import argparse
 import importlib.util
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -114,18 +115,34 @@ def mms_table(sizes):
 
 
 def load_before(revision):
-    """The mechanics module of a git revision, as fipy_rafts._mechanics_before (None if unavailable)."""
+    """The mechanics code of a git revision as fipy_rafts._mechanics_before (None if unavailable),
+    run against this tree's other modules: the files of the package fipy_rafts/mechanics/, or, for
+    revisions before that package, the single module mechanics.py of fipy_rafts/."""
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=REPO, check=True, capture_output=True, text=True).stdout
+
     try:
-        source = subprocess.run(["git", "show", f"{revision}:fipy_rafts/mechanics.py"], cwd=REPO, check=True,
-                                capture_output=True, text=True).stdout
+        paths = [p for p in git("ls-tree", "--name-only", revision, "fipy_rafts/mechanics/").split()
+                 if p.endswith(".py")]
+        single = not paths
+        if single:
+            paths = ["fipy_rafts/" + "mechanics.py"]
+        sources = {Path(p).name: git("show", f"{revision}:{p}") for p in paths}
     except (OSError, subprocess.CalledProcessError) as exc:
         print(f"(no 'before' column: cannot read revision {revision}: {exc})")
         return None
-    spec = importlib.util.spec_from_loader("fipy_rafts._mechanics_before", loader=None)
+    folder = Path(tempfile.mkdtemp(prefix="mechanics-before-"))
+    for name, text in sources.items():
+        (folder / name).write_text(text)
+    name = "fipy_rafts._mechanics_before"
+    if single:
+        spec = importlib.util.spec_from_file_location(name, folder / "mechanics.py")
+    else:
+        spec = importlib.util.spec_from_file_location(name, folder / "__init__.py",
+                                                      submodule_search_locations=[str(folder)])
     module = importlib.util.module_from_spec(spec)
-    module.__package__ = "fipy_rafts"
-    sys.modules[spec.name] = module
-    exec(compile(source, f"{revision}:fipy_rafts/mechanics.py", "exec"), module.__dict__)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
     return module
 
 
