@@ -23,7 +23,10 @@ Backends
     * ``"natural"``: no permutation, symmetric mode;
     * an integer array ``order`` (new → old) or a callable ``order(A)``
       returning one: the symmetric permutation A[order][:, order] (for example
-      a geometric nested dissection), symmetric mode.
+      a geometric nested dissection), symmetric mode;
+    * ``"superlu:SPEC"``, SPEC one of :data:`PERMC_SPECS`: SuperLU's own column
+      ordering ``permc_spec=SPEC``, computed by SuperLU at every factorisation
+      (no fixed permutation).
 
     "mmd" and "colamd" are computed by SuperLU at the first factorisation of a
     pattern (its ``perm_c``, at the price of one extra factorisation) and then
@@ -32,6 +35,8 @@ Backends
     threshold 0.1 pivots off the diagonal and fills in ~50× more, while a
     nested-dissection order keeps its fill with 0.1 and reaches ~1e-12
     residuals where threshold 0 leaves ~1e-9 (``runs/bench_direct.py``).
+    ``symmetric_mode`` (True or False) overrides the mode these orderings
+    imply; SuperLU then pivots with threshold ``diag_pivot_thresh`` in either mode.
 ``"pardiso"`` (optional: ``pip install .[pardiso]``, Intel MKL through pypardiso)
     Real nonsymmetric PARDISO (mtype 11) with its own METIS nested-dissection
     ordering computed in the analysis phase once per pattern, without the
@@ -54,6 +59,12 @@ overflowing factorisation is never returned as a solution).
 
 One live factorisation per solver: ``factorize`` replaces the previous one
 (hold two solvers to keep two factors).
+
+It is the one sparse factorisation of the package: the species pair blocks
+(:mod:`fipy_rafts.pair_system`), the mechanics' bordered LU
+(:mod:`fipy_rafts.mechanics.bordered`) and the baseline's Newton solves
+(:class:`fipy_rafts.baseline.linear.LinearSolver`, which adds its node block
+permutation and equilibration) all go through :class:`DirectSolver`.
 """
 from __future__ import annotations
 
@@ -66,9 +77,12 @@ import scipy.sparse.linalg as spla
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DirectSolver", "DirectSolverError", "pardiso_available", "BACKENDS"]
+__all__ = ["DirectSolver", "DirectSolverError", "pardiso_available", "BACKENDS", "PERMC_SPECS"]
 
 BACKENDS = ("auto", "superlu", "pardiso")
+
+#: SuperLU's column orderings (``permc_spec``) for the ordering ``"superlu:SPEC"``
+PERMC_SPECS = ("COLAMD", "MMD_AT_PLUS_A", "MMD_ATA", "NATURAL")
 
 try:  # optional extra: pip install .[pardiso]
     import pypardiso as _pypardiso
@@ -97,6 +111,7 @@ class _Pattern:
         self.gather = None         # A.data[gather] = data of the permuted CSC matrix
         self.p_indptr = self.p_indices = None
         self.symmetric_mode = True
+        self.permc_spec = "NATURAL"   # SuperLU's column ordering of the permuted matrix
         self.pardiso = None        # analysed pypardiso solver
 
     def matches(self, A, fmt):
@@ -129,12 +144,17 @@ class DirectSolver:
 
     Parameters
     ----------
-    ordering : {"mmd", "colamd", "natural"}, array or callable
-        Fill-reducing ordering of the SuperLU backend (module docstring); computed once per pattern.
+    ordering : {"mmd", "colamd", "natural", "superlu:SPEC"}, array or callable
+        Fill-reducing ordering of the SuperLU backend (module docstring); computed once per pattern
+        (except "superlu:SPEC", SuperLU's own at every factorisation).
     backend : {"auto", "superlu", "pardiso"}
     diag_pivot_thresh : float
         SuperLU's threshold for keeping a diagonal pivot in symmetric mode (0: always the
         diagonal, the fill of the symbolic ordering; raise it for matrices with weak diagonals).
+    symmetric_mode : bool or None
+        SuperLU's symmetric mode, overriding the ordering's (None: "colamd" and "superlu:COLAMD"
+        pivot partially with threshold 1, the others are symmetric).  Given, the pivoting
+        threshold is ``diag_pivot_thresh`` in either mode.
     refine : int
         Iterative-refinement steps per solve.
     pardiso_matching : bool
@@ -152,20 +172,23 @@ class DirectSolver:
     """
 
     def __init__(self, ordering="mmd", *, backend="auto", diag_pivot_thresh=0.0, refine=1,
-                 pardiso_matching=False):
+                 pardiso_matching=False, symmetric_mode=None):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "auto":
             backend = "pardiso" if pardiso_available() else "superlu"
         if backend == "pardiso" and not pardiso_available():
             raise ValueError("backend 'pardiso' needs pypardiso (pip install .[pardiso])")
-        if isinstance(ordering, str) and ordering not in ("mmd", "colamd", "natural"):
-            raise ValueError(f"ordering must be 'mmd', 'colamd', 'natural', an array or a callable, got {ordering!r}")
+        if isinstance(ordering, str) and ordering not in ("mmd", "colamd", "natural") and not (
+                ordering.startswith("superlu:") and ordering[len("superlu:"):] in PERMC_SPECS):
+            raise ValueError(f"ordering must be 'mmd', 'colamd', 'natural', 'superlu:SPEC' (SPEC one of "
+                             f"{', '.join(PERMC_SPECS)}), an array or a callable, got {ordering!r}")
         self.backend = backend
         self.ordering = ordering
         self.diag_pivot_thresh = float(diag_pivot_thresh)
         self.refine = int(refine)
         self.pardiso_matching = bool(pardiso_matching)
+        self.symmetric_mode = None if symmetric_mode is None else bool(symmetric_mode)
         self._pattern = None
         self._A = None
         self._lu = None
@@ -237,24 +260,35 @@ class DirectSolver:
             return
         ordering = self.ordering
         if isinstance(ordering, str) and ordering in ("mmd", "colamd"):
-            symmetric = ordering == "mmd"
-            lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A" if symmetric else "COLAMD",
-                           diag_pivot_thresh=self.diag_pivot_thresh if symmetric else 1.0,
-                           options=dict(SymmetricMode=symmetric))
+            symmetric = ordering == "mmd" if self.symmetric_mode is None else self.symmetric_mode
+            lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A" if ordering == "mmd" else "COLAMD",
+                           diag_pivot_thresh=self._threshold(symmetric), options=dict(SymmetricMode=symmetric))
             pat.set_permutation(np.argsort(lu.perm_c), symmetric)
+        elif isinstance(ordering, str) and ordering.startswith("superlu:"):
+            pat.permc_spec = ordering[len("superlu:"):]
+            pat.set_permutation(None, pat.permc_spec != "COLAMD" if self.symmetric_mode is None
+                                else self.symmetric_mode)
         elif isinstance(ordering, str):      # natural
-            pat.set_permutation(None, True)
+            pat.set_permutation(None, True if self.symmetric_mode is None else self.symmetric_mode)
         else:
             order = ordering(A) if callable(ordering) else ordering
-            pat.set_permutation(order, True)
+            pat.set_permutation(order, True if self.symmetric_mode is None else self.symmetric_mode)
+
+    def _threshold(self, symmetric):
+        """SuperLU's pivoting threshold: ``diag_pivot_thresh``, or 1 (partial pivoting) in the
+        nonsymmetric mode an ordering implies."""
+        return self.diag_pivot_thresh if symmetric or self.symmetric_mode is not None else 1.0
 
     def _superlu(self, A):
         pat = self._pattern
         B = sp.csc_matrix((A.data[pat.gather], pat.p_indices, pat.p_indptr), shape=A.shape)
         if pat.symmetric_mode:
-            return spla.splu(B, permc_spec="NATURAL", diag_pivot_thresh=self.diag_pivot_thresh,
+            return spla.splu(B, permc_spec=pat.permc_spec, diag_pivot_thresh=self.diag_pivot_thresh,
                              options=dict(SymmetricMode=True))
-        return spla.splu(B, permc_spec="NATURAL", diag_pivot_thresh=1.0)
+        if self.symmetric_mode is None:
+            return spla.splu(B, permc_spec=pat.permc_spec, diag_pivot_thresh=1.0)
+        return spla.splu(B, permc_spec=pat.permc_spec, diag_pivot_thresh=self.diag_pivot_thresh,
+                         options=dict(SymmetricMode=False))
 
     def _pardiso_iparm(self):
         """PARDISO controls (1-based iparm): MKL's nonsymmetric defaults except where noted."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from fipy_rafts import sparse_direct
 from fipy_rafts.mesh import MeshSpec, build_mesh
@@ -41,7 +42,8 @@ def pair_block(mesh, dt=1.0, M=3e3, gamma=0.1, c=20.0):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("ordering", ["mmd", "colamd", "natural", "array", "callable"])
+@pytest.mark.parametrize("ordering", ["mmd", "colamd", "natural", "array", "callable", "superlu:COLAMD",
+                                      "superlu:MMD_AT_PLUS_A"])
 @pytest.mark.parametrize("fmt", ["csc", "csr"])
 def test_solves_random_matrix(backend, ordering, fmt):
     A = random_matrix()
@@ -89,6 +91,20 @@ def test_species_pair_block(backend):
         assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
 
 
+@pytest.mark.parametrize("ordering, spec", [("natural", "NATURAL"), ("superlu:COLAMD", "COLAMD"),
+                                           ("superlu:MMD_AT_PLUS_A", "MMD_AT_PLUS_A")])
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_superlu_with_explicit_mode_is_splu_with_those_options(ordering, spec, symmetric):
+    """With ``symmetric_mode`` given, "natural" and "superlu:SPEC" factorise as scipy's splu with that
+    permc_spec, threshold and mode, bit for bit (the baseline's LinearSolver relies on it)."""
+    A = random_matrix()
+    b = np.random.default_rng(6).standard_normal(A.shape[0])
+    solver = DirectSolver(ordering, backend="superlu", diag_pivot_thresh=1e-3, symmetric_mode=symmetric, refine=0)
+    x = solver.factorize(A).solve(b)
+    ref = spla.splu(A, permc_spec=spec, diag_pivot_thresh=1e-3, options=dict(SymmetricMode=symmetric)).solve(b)
+    assert np.array_equal(x, ref)
+
+
 def test_singular_matrix_raises():
     A = random_matrix().tolil()
     A[:, 5] = 0.0
@@ -111,6 +127,8 @@ def test_bad_input_raises(monkeypatch):
         DirectSolver(np.array([0, 0, 1]), backend="superlu").factorize(sp.identity(3, format="csc"))
     with pytest.raises(ValueError):
         DirectSolver("metis")
+    with pytest.raises(ValueError):
+        DirectSolver("superlu:METIS")
     with pytest.raises(ValueError):
         DirectSolver(backend="mumps")
     with pytest.raises(ValueError):

@@ -30,10 +30,14 @@ Default (``ordering="node-mmd"``), measured fastest by ``runs/bench_baseline.py`
    unless one is tiny: the multiplier rows have a zero diagonal until fill arrives).
 
 Relative residuals ‖Jx + R‖/‖R‖ stay at 1e-14–1e-15.  ``ordering="superlu"`` uses
-SuperLU's own ``permc_spec`` on the unpermuted matrix instead.  Optional solvers are used
-only when asked for (or with ``method="auto"``) and when importable: ``pypardiso`` (MKL
-PARDISO; ``make setup`` installs it with the ``pardiso`` extra where PyPI has a wheel) and ``umfpack``
-(scikit-umfpack, not a dependency).
+SuperLU's own ``permc_spec`` on the unpermuted matrix instead.
+
+The factorisation itself is :class:`fipy_rafts.sparse_direct.DirectSolver`, the one the staggered
+solver uses (no iterative refinement here); this module adds what is the baseline's own: the node
+block permutation, the row/column equilibration and the options.  ``method="pypardiso"`` (or
+``"auto"`` where it is installed) takes PARDISO, Intel MKL through the optional pypardiso, which
+``make setup`` installs with the ``pardiso`` extra where PyPI has a wheel; it orders the
+(node-permuted) matrix by itself.  No other direct solver is supported.
 
 Row/column equilibration (``equilibrate=True``) divides each row and then each column by its
 largest magnitude before factorising (off by default: with the default ordering it raised
@@ -42,34 +46,23 @@ the fill from 5.6 to 9.9).
 from __future__ import annotations
 
 import dataclasses
-import logging
 import time
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-log = logging.getLogger(__name__)
+from ..sparse_direct import PERMC_SPECS, DirectSolver, pardiso_available
 
 __all__ = ["LinearSolverOptions", "LinearSolver", "available_methods", "node_block_permutation"]
 
-PERMC_SPECS = ("COLAMD", "MMD_AT_PLUS_A", "MMD_ATA", "NATURAL")
+#: the options' ``method`` and the :class:`~fipy_rafts.sparse_direct.DirectSolver` backend of each
+METHODS = {"splu": "superlu", "pypardiso": "pardiso", "auto": "auto"}
 
 
 def available_methods():
-    """Direct solvers importable here (``splu`` always)."""
-    out = ["splu"]
-    try:
-        import pypardiso  # noqa: F401
-        out.append("pypardiso")
-    except ImportError:
-        pass
-    try:
-        import scikits.umfpack  # noqa: F401
-        out.append("umfpack")
-    except ImportError:
-        pass
-    return out
+    """Direct solvers importable here (``splu`` always, ``pypardiso`` with the optional PARDISO)."""
+    return ["splu"] + (["pypardiso"] if pardiso_available() else [])
 
 
 def node_block_permutation(triangles, dofs, n_extra, row_pairing=None, pair_rows=True, couplings=()):
@@ -115,11 +108,12 @@ class LinearSolverOptions:
 
     Parameters
     ----------
-    method : {"splu", "pypardiso", "umfpack", "auto"}
-        ``auto`` takes pypardiso, then umfpack, when installed, else splu.
+    method : {"splu", "pypardiso", "auto"}
+        SuperLU, or PARDISO (optional); ``auto`` takes PARDISO when installed, else SuperLU.
     ordering : {"node-mmd", "superlu"}
         Block node ordering computed once from the mesh (default), or SuperLU's ``permc_spec``.
-    permc_spec : SuperLU column ordering (one of :data:`PERMC_SPECS`) for ``ordering="superlu"``.
+    permc_spec : SuperLU column ordering (one of :data:`~fipy_rafts.sparse_direct.PERMC_SPECS`) for
+        ``ordering="superlu"``.
     diag_pivot_thresh : SuperLU threshold for preferring the diagonal pivot.
     symmetric_mode : SuperLU ``SymmetricMode`` (pairs with ``MMD_AT_PLUS_A`` and a low threshold).
     equilibrate : scale rows then columns to unit max-norm before factorising.
@@ -136,8 +130,8 @@ class LinearSolverOptions:
     def __post_init__(self):
         if self.ordering not in ("node-mmd", "superlu"):
             raise ValueError(f"ordering {self.ordering!r}: expected 'node-mmd' or 'superlu'")
-        if self.method not in ("splu", "pypardiso", "umfpack", "auto"):
-            raise ValueError(f"linear solver method {self.method!r}: expected splu, pypardiso, umfpack or auto")
+        if self.method not in METHODS:
+            raise ValueError(f"linear solver method {self.method!r}: expected splu, pypardiso or auto")
         if self.permc_spec not in PERMC_SPECS:
             raise ValueError(f"permc_spec {self.permc_spec!r}: expected one of {', '.join(PERMC_SPECS)}")
         if not 0.0 <= self.diag_pivot_thresh <= 1.0:
@@ -147,31 +141,37 @@ class LinearSolverOptions:
 class LinearSolver:
     """Solve ``A x = b`` for the Newton Jacobian; keeps timing statistics.
 
+    The rows and columns are permuted by the node block order (``structure``, the arguments of
+    :func:`node_block_permutation`, with ``ordering="node-mmd"``) and optionally equilibrated; the
+    result is factorised by a :class:`~fipy_rafts.sparse_direct.DirectSolver` (:attr:`direct`).
+
     Attributes
     ----------
-    method : str   the solver actually used
+    method : str   the solver actually used ("splu" or "pypardiso")
     seconds, calls, factorizations : accumulated factorise+solve wall time, number of solves
         and of factorisations
+    last_fill : nnz(L + U)/nnz(A) of the last factorisation (SuperLU only)
     """
 
     def __init__(self, options: LinearSolverOptions | None = None, structure: dict | None = None):
-        self.options = options or LinearSolverOptions()
+        self.options = o = options or LinearSolverOptions()
         self.row_perm = self.col_perm = None
-        if structure is not None and self.options.ordering == "node-mmd":
-            self.row_perm, self.col_perm = node_block_permutation(**structure, pair_rows=self.options.pair_rows)
-        method = self.options.method
-        if method == "auto":
-            avail = available_methods()
-            method = next(m for m in ("pypardiso", "umfpack", "splu") if m in avail)
-        elif method != "splu" and method not in available_methods():
-            raise ImportError(f"linear solver {method!r} is not installed (optional); use 'splu'")
-        self.method = method
+        if structure is not None and o.ordering == "node-mmd":
+            self.row_perm, self.col_perm = node_block_permutation(**structure, pair_rows=o.pair_rows)
+        if o.method == "pypardiso" and not pardiso_available():
+            raise ImportError(f"linear solver {o.method!r} is not installed (optional); use 'splu'")
+        # the node order is applied here (rows and columns differ), so the solver sees the natural order
+        ordering = "natural" if self.row_perm is not None else f"superlu:{o.permc_spec}"
+        self.direct = DirectSolver(ordering, backend=METHODS[o.method], diag_pivot_thresh=o.diag_pivot_thresh,
+                                   symmetric_mode=o.symmetric_mode, refine=0)
+        self.method = {"superlu": "splu", "pardiso": "pypardiso"}[self.direct.backend]
         self.seconds = 0.0
         self.calls = 0
         self.factorizations = 0
 
     def factorize(self, A):
-        """Factorise ``A`` once; returns ``solve(b)`` (reused by the Newton monotonicity test)."""
+        """Factorise ``A`` once; returns ``solve(b)`` (reused by the Newton monotonicity test), valid
+        until the next factorisation."""
         t0 = time.perf_counter()
         A = sp.csc_matrix(A)
         rp, cp = self.row_perm, self.col_perm
@@ -186,31 +186,21 @@ class LinearSolver:
             c = np.asarray(abs(A).max(axis=0).toarray()).ravel()
             c[c == 0] = 1.0
             A = (A @ sp.diags(1.0 / c)).tocsc()
-        if self.method == "splu":
-            o = self.options
-            lu = spla.splu(A, permc_spec="NATURAL" if natural else o.permc_spec,
-                           diag_pivot_thresh=o.diag_pivot_thresh, options={"SymmetricMode": o.symmetric_mode})
-            self.last_fill = (lu.L.nnz + lu.U.nnz) / max(A.nnz, 1)
-            inner = lu.solve
-        elif self.method == "pypardiso":
-            import pypardiso
-            solver = pypardiso.PyPardisoSolver()
-            Ar = A.tocsr()
-            solver.factorize(Ar)
-            inner = lambda b: solver.solve(Ar, b)  # noqa: E731
-        else:
-            import scikits.umfpack as um
-            lu = um.splu(A)
-            inner = lu.solve
+        direct = self.direct.factorize(A)
+        if direct.backend == "superlu":
+            self.last_fill = direct.fill / max(A.nnz, 1)
+        count = direct.stats["factorizations"]
         self.seconds += time.perf_counter() - t0
         self.factorizations += 1
 
         def solve(b):
+            if direct.stats["factorizations"] != count:
+                raise RuntimeError("LinearSolver: solve of a replaced factorisation")
             t1 = time.perf_counter()
             b = np.asarray(b, dtype=float)
             if natural:
                 b = b[rp]
-            x = inner(b / r if r is not None else b)
+            x = direct.solve(b / r if r is not None else b)
             if c is not None:
                 x = x / c
             if natural:
@@ -219,11 +209,13 @@ class LinearSolver:
                 x = y
             self.seconds += time.perf_counter() - t1
             self.calls += 1
-            if not np.all(np.isfinite(x)):
-                raise np.linalg.LinAlgError("linear solve produced non-finite values")
             return x
         return solve
 
     def solve(self, A, b):
         """Factorise and solve once."""
         return self.factorize(A)(b)
+
+    def release(self):
+        """Drop the factorisation (PARDISO's memory included)."""
+        self.direct.release()
