@@ -36,8 +36,10 @@ class CahnHilliard:
     after every accepted step in :attr:`history` (time, F) and logged at DEBUG level.
 
     Two drivers: :meth:`step` (a fixed step, accepted, or :class:`ConvergenceError`) and
-    :meth:`advance` (adaptive steps to a time, with the project's step controller
-    :class:`fipy_rafts.step_control.StepController`: local error of n in the area-weighted rms norm).
+    :meth:`advance` (adaptive steps to a time under :attr:`controller`, the project's step
+    controller :class:`fipy_rafts.step_control.StepController`, as for the other solvers: built
+    with ``StepController.from_scene(scene, weights=ch.cell_areas, scheme=ch.time_scheme)`` or
+    directly, and passed as ``controller`` or to :meth:`attach`; the local error is that of n).
     :attr:`time` is t_old + Δt of the accepted steps, and exactly the target time after
     :meth:`advance`.  :meth:`state`/:meth:`set_state` restart a run exactly.
 
@@ -59,6 +61,8 @@ class CahnHilliard:
     time_scheme : {"bdf2", "bdf1"}
     sweeps, sweep_tolerance : int, float
         Newton sweeps of the convex part per step, and their convergence tolerance on max |Δn|.
+    controller : StepController or None
+        The step control of :meth:`advance` (:meth:`attach`).
 
     Examples
     --------
@@ -71,12 +75,21 @@ class CahnHilliard:
     >>> info = ch.step(1.0)
     >>> ch.time, info["sweeps"] <= 2
     (1.0, True)
+
+    Adaptive steps under a step controller (local error 1e-3 of n in the area-weighted rms norm):
+
+    >>> from fipy_rafts.step_control import StepController
+    >>> ch.attach(StepController(1e-3, 1e-8, 10.0, norm="rms", weights=ch.cell_areas,
+    ...                                scheme=ch.time_scheme, dt_initial=0.5))
+    >>> outcomes = ch.advance(3.0)
+    >>> ch.time, len(outcomes) >= 1
+    (3.0, True)
     """
 
     def __init__(self, mesh, *, mobility, well_height, gradient_coefficient, n0, wells=(0.0, 1.0),
                  scheme="convex-split", stabilization=None, linear_solver="lu",
                  mobility_law="constant", solver_tolerance=1e-12, time_scheme="bdf2", assembly="fast",
-                 sweeps=20, sweep_tolerance=1e-10):
+                 sweeps=20, sweep_tolerance=1e-10, controller=None):
         from .step_control import TIME_SCHEMES
         if time_scheme not in TIME_SCHEMES:
             raise ValueError(f"time_scheme: {time_scheme!r} is not one of {', '.join(TIME_SCHEMES)}")
@@ -102,6 +115,11 @@ class CahnHilliard:
         self.steps = 0
         self._trial = None
         self.history = [(0.0, self.free_energy()["total"])]
+        #: the step control that :meth:`advance` uses (:class:`~fipy_rafts.step_control.StepController`)
+        self.controller = None
+        self._controller_stale = True   # the state changed behind the controller's back
+        if controller is not None:
+            self.attach(controller)
 
     # ------------------------------------------------------------ fields
     @property
@@ -145,6 +163,7 @@ class CahnHilliard:
         self.steps = int(state.get("steps", 0))
         self.history = [tuple(row) for row in np.asarray(state["history"])]
         self._trial = None
+        self._controller_stale = True
 
     # ------------------------------------------------------------ the controller's protocol
     def order(self) -> int:
@@ -203,7 +222,9 @@ class CahnHilliard:
         return self.state()
 
     def restore(self, snapshot):
+        stale = self._controller_stale      # the controller's own undo: its history stays valid
         self.set_state(snapshot)
+        self._controller_stale = stale
 
     # ------------------------------------------------------------ drivers
     def step(self, dt, sweeps=None, tolerance=None) -> dict:
@@ -220,24 +241,49 @@ class CahnHilliard:
         finally:
             self.sweeps, self.sweep_tolerance = keep
         self.accept(dt)
+        self._controller_stale = True
         return dict(info, free_energy=self.history[-1][1], time=self.t)
 
-    def advance(self, t_end, tolerance, *, dt_initial=None, dt_min=1e-8, dt_max=np.inf, norm="rms",
-                stop_times=(), callback=None) -> list:
-        """Adaptive steps to ``t_end`` (exactly), with local error ``tolerance`` on n.
+    def attach(self, controller):
+        """Use ``controller`` (a :class:`~fipy_rafts.step_control.StepController`) for :meth:`advance`.
+        Its history is taken from the solver's state at the next :meth:`advance` unless it has one."""
+        self.controller = controller
+        self._controller_stale = not controller.values
+
+    def _seed_controller(self):
+        """Hand the controller the accepted history: n and the step before it when there is one."""
+        ctl = self.controller
+        if self._pair.older is not None and self.dt_prev:
+            ctl.seed([self.state_vector(), self._pair.older], [self.dt_prev])
+        else:
+            ctl.start(self.state_vector())
+        self._controller_stale = False
+
+    def advance(self, t_end, tolerance=None, *, controller=None, dt_initial=None, dt_min=1e-8, dt_max=np.inf,
+                norm="rms", stop_times=(), callback=None) -> list:
+        """Adaptive steps to ``t_end`` (exactly) under :attr:`controller` (or ``controller``, attached).
 
         ``stop_times`` are hit exactly; ``callback(self, outcome)`` runs after every accepted step.
         Returns the list of :class:`~fipy_rafts.step_control.StepOutcome`.  Calling it again continues
-        with the step size and history it left off with."""
+        with the step size and history it left off with; after :meth:`step` or :meth:`set_state` the
+        controller's history restarts from the solver's state.
+
+        ``tolerance`` (with ``dt_initial``, ``dt_min``, ``dt_max`` and ``norm``) is the older form: it
+        builds the controller, StepController(tolerance, dt_min, dt_max, norm=norm, weights=cell
+        areas, scheme=time_scheme, dt_initial=dt_initial or the last step or 1e-3 of the interval),
+        unless the attached one already has that tolerance."""
         from .step_control import StepController
-        ctl = getattr(self, "_controller", None)
-        if ctl is None or ctl.tolerance != tolerance:
+        if controller is not None:
+            self.attach(controller)
+        ctl = self.controller
+        if tolerance is not None and (ctl is None or ctl.tolerance != tolerance):
             dt0 = dt_initial if dt_initial is not None else (ctl.dt if ctl is not None else 1e-3 * max(t_end - self.t, 1e-9))
-            ctl = StepController(tolerance, dt_min, dt_max, norm=norm, weights=self.cell_areas,
-                                 scheme=self.time_scheme, dt_initial=dt0)
-            if self._pair.older is not None and self.dt_prev:
-                ctl.seed([self.state_vector(), self._pair.older], [self.dt_prev])
-            else:
-                ctl.start(self.state_vector())
-            self._controller = ctl
-        return ctl.advance_to(self, t_end, stop_times=stop_times, callback=callback)
+            self.attach(StepController(tolerance, dt_min, dt_max, norm=norm, weights=self.cell_areas,
+                                       scheme=self.time_scheme, dt_initial=dt0))
+        if self.controller is None:
+            raise RuntimeError("CahnHilliard.advance needs a step controller: pass controller= (e.g. "
+                               "StepController.from_scene(scene, weights=ch.cell_areas, scheme=ch.time_scheme)) "
+                               "or a tolerance")
+        if self._controller_stale or not self.controller.values:
+            self._seed_controller()
+        return self.controller.advance_to(self, t_end, stop_times=stop_times, callback=callback)

@@ -61,8 +61,8 @@ def ch_run(scheme, tolerance, cell_size, end):
     c0, w0 = time.process_time(), time.perf_counter()
     mesh, ch, rows = example.run(cell_size, tolerance, end, time_scheme=scheme)
     return {"scheme": scheme, "tolerance": tolerance, "cells": mesh.n_cells,
-            "F": {f"{t:g}": f for t, f, _, _ in rows}, "steps": ch._controller.accepted,
-            "rejected": ch._controller.rejected, "wall": time.perf_counter() - w0, "cpu": time.process_time() - c0}
+            "F": {f"{t:g}": f for t, f, _, _ in rows}, "steps": ch.controller.accepted,
+            "rejected": ch.controller.rejected, "wall": time.perf_counter() - w0, "cpu": time.process_time() - c0}
 
 
 def bench_ch(args):

@@ -42,6 +42,7 @@ import numpy as np
 
 from fipy_rafts import MeshSpec, build_mesh
 from fipy_rafts.species import CahnHilliard
+from fipy_rafts.step_control import StepController
 
 # ------------------------------------------------------------------ parameters
 HALF_SIDE = 100.0
@@ -66,12 +67,14 @@ def run(cell_size=CELL_SIZE, tolerance=TOLERANCE, end=END, times=REPORT_TIMES, t
     """Run the benchmark; returns (mesh, solver, rows) with rows (t, F, accepted steps, wall seconds)."""
     mesh = build_mesh(MeshSpec(shape="square", radius=HALF_SIDE, cell_size=cell_size))
     ch = CahnHilliard(mesh, n0=initial_condition(mesh.cell_centers), time_scheme=time_scheme, **PARAMETERS)
+    ch.attach(StepController(tolerance, 1e-8, np.inf, norm="rms", weights=ch.cell_areas, scheme=time_scheme,
+                             dt_initial=DT_INITIAL))
     rows = [(0.0, ch.free_energy()["total"], 0, 0.0)]
     t0 = time.perf_counter()
     steps = 0
     for t in [t for t in times if t <= end]:
-        steps += len(ch.advance(t, tolerance, dt_initial=DT_INITIAL))
-        rows.append((ch.time, ch.free_energy()["total"], ch._controller.accepted, time.perf_counter() - t0))
+        steps += len(ch.advance(t))
+        rows.append((ch.time, ch.free_energy()["total"], ch.controller.accepted, time.perf_counter() - t0))
     return mesh, ch, rows
 
 

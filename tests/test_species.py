@@ -431,6 +431,43 @@ def test_generic_ch_step_raises_when_sweeps_do_not_converge_and_restarts_exactly
     assert resumed.time == ch.time and resumed.history == ch.history
 
 
+def test_generic_ch_advance_takes_its_step_control_from_a_controller():
+    """advance under a StepController (passed in, or from a scene) is the older tolerance form with
+    the same settings, step for step; without either it refuses; after a fixed step the controller
+    restarts from the solver's state."""
+    from fipy_rafts.scene import scene_from_dict
+    from fipy_rafts.step_control import StepController
+
+    mesh = build_mesh(MeshSpec(shape="square", radius=1.0, cell_size=0.2))
+    x, y = mesh.cell_centers.T
+    n0 = 0.5 + 0.05 * np.cos(np.pi * x) * np.cos(2 * np.pi * y)
+
+    def make(**kw):
+        return CahnHilliard(mesh, mobility=1.0, well_height=1.0, gradient_coefficient=0.01, n0=n0, **kw)
+
+    old = make()
+    old.advance(0.2, 1e-4, dt_initial=0.01, dt_max=0.05)
+    old.advance(0.3, 1e-4)
+    ctl = StepController(1e-4, 1e-8, 0.05, norm="rms", weights=mesh.cell_areas, scheme="bdf2", dt_initial=0.01)
+    new = make(controller=ctl)
+    new.advance(0.2)
+    new.advance(0.3)
+    np.testing.assert_array_equal(new.n.value, old.n.value)
+    assert new.history == old.history and ctl.accepted == old.controller.accepted
+    with pytest.raises(RuntimeError, match="needs a step controller"):
+        make().advance(0.1)
+    scene = scene_from_dict({"time": {"tolerance": 1e-4, "dt_initial": 0.01, "dt_max": 0.05, "error_norm": "rms"}})
+    ch = make()
+    outcomes = ch.advance(0.2, controller=StepController.from_scene(scene, weights=ch.cell_areas,
+                                                                    scheme=ch.time_scheme))
+    assert ch.time == 0.2 and len(outcomes) + 1 == ch.controller.accepted   # the first covers two half steps
+    ch.step(0.05)                                   # behind the controller's back: it restarts from here
+    assert ch._controller_stale
+    ch.advance(0.4)
+    assert ch.time == 0.4 and not ch._controller_stale
+    np.testing.assert_array_equal(ch.controller.values[0], ch.state_vector())
+
+
 def _example():
     path = Path(__file__).resolve().parents[1] / "runs" / "example_cahn_hilliard.py"
     spec = importlib.util.spec_from_file_location("example_cahn_hilliard", path)

@@ -65,6 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from fipy_rafts import CahnHilliard, MeshSpec, build_mesh
+from fipy_rafts.step_control import StepController
 
 #: in Jupyter (no __file__) figures are shown as well as saved
 IN_NOTEBOOK = "__file__" not in globals()
@@ -72,8 +73,9 @@ IN_NOTEBOOK = "__file__" not in globals()
 # %% [markdown]
 # ## 1. Spinodal decomposition and coarsening (adaptive BDF2)
 #
-# `advance(t, tolerance)` takes adaptive steps to exactly t (the project's step controller:
-# local error of n in the area-weighted rms norm).  `history` holds (t, F) after every step.
+# `advance(t)` takes adaptive steps to exactly t under the solver's step controller (the project's
+# `StepController`, here with the local error of n in the area-weighted rms norm).  `history` holds
+# (t, F) after every step.
 
 # %%
 def coarsening(half_side, cell_size, noise, seed, tolerance, times):
@@ -81,6 +83,8 @@ def coarsening(half_side, cell_size, noise, seed, tolerance, times):
     n0 = 0.5 + noise * np.random.default_rng(seed).standard_normal(mesh.n_cells)
     ch = CahnHilliard(mesh, mobility=MOBILITY, well_height=WELL_HEIGHT, gradient_coefficient=GRADIENT, n0=n0,
                       time_scheme="bdf2")
+    ch.attach(StepController(tolerance, 1e-8, np.inf, norm="rms", weights=ch.cell_areas, scheme="bdf2",
+                             dt_initial=0.1))
     sigma = math.sqrt(2 * GRADIENT * WELL_HEIGHT) / 6
     area = float(mesh.cell_areas.sum())
     mass0 = ch.mass()
@@ -88,7 +92,7 @@ def coarsening(half_side, cell_size, noise, seed, tolerance, times):
     cpu = time.process_time()
     steps = 0
     for t in times:
-        steps += len(ch.advance(t, tolerance, dt_initial=0.1))
+        steps += len(ch.advance(t))
         F = ch.free_energy()["total"]
         rows.append({"t": ch.time, "F": F, "length": sigma * area / F, "steps": steps,
                      "cpu": time.process_time() - cpu})
