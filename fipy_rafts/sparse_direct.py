@@ -69,6 +69,7 @@ permutation and equilibration) all go through :class:`DirectSolver`.
 from __future__ import annotations
 
 import logging
+import os
 import time
 
 import numpy as np
@@ -88,6 +89,13 @@ try:  # optional extra: pip install .[pardiso]
     import pypardiso as _pypardiso
 except ImportError:  # pragma: no cover - depends on the environment
     _pypardiso = None
+else:
+    # pypardiso looks for MKL's runtime library by a recursive search of the environment's library folders
+    # every time a solver is made (0.1 s idle, 0.6 s on a loaded machine: four solvers a run) unless the
+    # variable PYPARDISO_MKL_RT names it; its import has found it once, so name it for the solvers made here
+    _mkl_rt = getattr(getattr(getattr(_pypardiso, "ps", None), "libmkl", None), "_name", None)
+    if _mkl_rt and os.path.isfile(_mkl_rt):
+        os.environ.setdefault("PYPARDISO_MKL_RT", _mkl_rt)
 
 
 def pardiso_available() -> bool:

@@ -151,3 +151,17 @@ def test_solution_does_not_depend_on_the_solver_history(backend):
     warm = DirectSolver("mmd", backend=backend).factorize(A).factorize(A2)
     cold = DirectSolver("mmd", backend=backend).factorize(A2)
     assert np.array_equal(warm.solve(b), cold.solve(b))
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="PARDISO (optional) not installed")
+def test_a_new_pardiso_factorisation_does_not_search_the_disk_for_mkl(monkeypatch):
+    """pypardiso searches the environment's library folders for MKL (glob over lib*/**) each time a
+    solver is made unless PYPARDISO_MKL_RT names the library: four solvers a run, 0.1-0.6 s each."""
+    import glob
+    calls = []
+    real = glob.glob
+    monkeypatch.setattr(glob, "glob", lambda *a, **k: calls.append(a) or real(*a, **k))
+    A = sp.random(40, 40, density=0.2, random_state=1, format="csr") + 10 * sp.eye(40, format="csr")
+    x = DirectSolver(backend="pardiso").factorize(A.tocsr()).solve(np.ones(40))
+    np.testing.assert_allclose(A @ x, np.ones(40), rtol=1e-10)
+    assert calls == []
