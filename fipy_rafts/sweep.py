@@ -25,7 +25,11 @@ Resuming
     its summary is read from that record.  A spatial run of the same scene cut
     short (status ``interrupted``, or ``running`` after a killed worker or job)
     restarts from its checkpoint.  Any other run (never started, stopped,
-    failed, or written for another scene) runs from the start.  One sweep at a
+    failed, or written for another scene) runs from the start.  The same holds
+    within a sweep when a worker dies (killed, out of memory): dask runs its
+    task again on another worker, and that attempt resumes the killed one from
+    its checkpoint (its session is kept in the provenance as "interrupted") or
+    returns the run it had completed.  One sweep at a
     time per output folder (a lock, as a run takes).  The summary is rebuilt
     from the run folders' provenance: a run whose folder says "completed" for
     its scene is completed in the summary, whatever its worker reported.
@@ -105,7 +109,10 @@ class SweepResult:
 def execute_run(scene, folder, restart: bool = False) -> dict:
     """Run one scene into ``folder`` and return a plain record (status, wall time, summary, diagnosis).
 
-    ``restart`` resumes from the folder's checkpoint (``run_scene(..., restart=True)``).
+    ``restart`` resumes from the folder's checkpoint (``run_scene(..., restart=True)``).  Without it,
+    a folder in which an earlier attempt (a task dask ran again after its worker died) completed this
+    scene is not run again, and one it left cut short with a checkpoint (status ``running``) is resumed
+    from it, so that such a task repeats no work.
 
     Never raises for a failed run: :class:`RunStopped` gives ``stopped``, any
     other exception ``failed`` (traceback in ``error.txt``, diagnosis in the
@@ -116,6 +123,18 @@ def execute_run(scene, folder, restart: bool = False) -> dict:
     environment = {k: os.environ.get(k) for k in WORKER_ENVIRONMENT}
     environment["pid"] = os.getpid()
     t0 = time.perf_counter()
+    if not restart:
+        # dask runs a task again by itself when the worker running it dies: an earlier attempt of this very
+        # call may have completed the run, or been killed after a checkpoint (its session still "running")
+        done, restart = _left_in(folder, scene_hash(scene.to_toml()), scene.scene.model)
+        if done is not None:
+            log.info("run %s: completed by an earlier attempt; not run again", folder.name)
+            wall, summary = _completed_summary(done)
+            return {"status": "completed", "wall_time_s": wall, "summary": summary, "diagnosis": "",
+                    "environment": environment}
+        if restart:
+            log.warning("run %s: an earlier attempt was cut short (its process was killed); resuming from "
+                        "its checkpoint", folder.name)
     try:
         # a run not resumed starts afresh: its folder's earlier results (stopped, failed, another scene) go
         summary = run_scene(scene, folder, restart=restart, overwrite=not restart)
@@ -145,12 +164,12 @@ def execute_run(scene, folder, restart: bool = False) -> dict:
             "environment": environment}
 
 
-def _earlier_run(run: StudyRun, folder: Path) -> tuple[RunRecord | None, bool]:
-    """What an earlier sweep left in ``folder`` for this run's scene.
+def _left_in(folder: Path, scene_sha256: str, model: str) -> tuple[dict | None, bool]:
+    """What an earlier session left in ``folder`` for the scene of hash ``scene_sha256``.
 
-    Returns ``(record, restart)``: the record of a completed run (not to be run
-    again), or None and whether to restart from the folder's checkpoint (a
-    spatial run of the same scene cut short with status in :data:`RESUMABLE`).
+    Returns ``(provenance, restart)``: the provenance of a completed run of that
+    scene (not to be run again), or None and whether to restart from the folder's
+    checkpoint (a spatial run of that scene cut short with status in :data:`RESUMABLE`).
     """
     path = folder / RunDirectory.PROVENANCE
     if not path.is_file():
@@ -159,17 +178,35 @@ def _earlier_run(run: StudyRun, folder: Path) -> tuple[RunRecord | None, bool]:
         prov = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None, False
-    if prov.get("scene_sha256") != run.scene_sha256 and _current_hash(folder) != run.scene_sha256:
+    if prov.get("scene_sha256") != scene_sha256 and _current_hash(folder) != scene_sha256:
         return None, False
     session = prov.get("session", {})
     if session.get("status") == "completed":
-        # provenance.json is strict JSON: a NaN observable reads back as null
-        return RunRecord(run=run, status="completed", wall_time_s=float(session.get("wall_time_s") or math.nan),
-                         summary={k: (math.nan if v is None else v) for k, v in prov.get("summary", {}).items()},
-                         resumed=True), False
-    restart = (session.get("status") in RESUMABLE and run.scene.scene.model != "well-mixed"
+        return prov, False
+    restart = (session.get("status") in RESUMABLE and model != "well-mixed"
                and (folder / "checkpoint.npz").is_file())
     return None, restart
+
+
+def _completed_summary(prov: dict) -> tuple[float, dict]:
+    """Wall time and summary of a completed run's provenance (strict JSON: a NaN observable reads back
+    as null)."""
+    return (float(prov["session"].get("wall_time_s") or math.nan),
+            {k: (math.nan if v is None else v) for k, v in prov.get("summary", {}).items()})
+
+
+def _earlier_run(run: StudyRun, folder: Path) -> tuple[RunRecord | None, bool]:
+    """What an earlier sweep left in ``folder`` for this run's scene.
+
+    Returns ``(record, restart)``: the record of a completed run (not to be run
+    again), or None and whether to restart from the folder's checkpoint (a
+    spatial run of the same scene cut short with status in :data:`RESUMABLE`).
+    """
+    prov, restart = _left_in(folder, run.scene_sha256, run.scene.scene.model)
+    if prov is None:
+        return None, restart
+    wall, summary = _completed_summary(prov)
+    return RunRecord(run=run, status="completed", wall_time_s=wall, summary=summary, resumed=True), False
 
 
 # ------------------------------------------------------------------ executors

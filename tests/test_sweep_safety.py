@@ -169,3 +169,114 @@ def test_sigterm_to_an_in_process_sweep_is_like_sigint(tmp_path):
     (prov,) = out.glob("runs/*/provenance.json")
     import json
     assert json.loads(prov.read_text())["session"]["status"] == "interrupted"
+
+
+@pytest.mark.parametrize("left", ["completed", "killed after a checkpoint"])
+def test_a_task_run_again_after_its_worker_died_repeats_no_work(tmp_path, monkeypatch, left):
+    """dask runs a task again by itself when its worker dies: that call must not redo what the first did."""
+    import json
+    from fipy_rafts.scene import load_scene
+    from test_faults import write_scene
+    scene = load_scene(write_scene(tmp_path))
+    folder = tmp_path / "run"
+    first = sweep.execute_run(scene, folder)           # the attempt whose worker died after it
+    assert first["status"] == "completed"
+    prov_path = folder / "provenance.json"
+    if left != "completed":                            # as a SIGKILLed run leaves it: "running", a checkpoint
+        prov = json.loads(prov_path.read_text())
+        prov["session"]["status"] = "running"
+        prov_path.write_text(json.dumps(prov))
+    calls = []
+    monkeypatch.setattr(sweep, "run_scene", lambda scene, folder, restart, overwrite: calls.append(
+        (restart, overwrite)) or {"wall_time_s": 1.0})
+    again = sweep.execute_run(scene, folder)
+    assert again["status"] == "completed"
+    if left == "completed":
+        assert calls == [] and again["summary"]["max_phi"] == first["summary"]["max_phi"]
+    else:
+        assert calls == [(True, False)]                 # resumed, not overwritten
+
+
+def _held_run(out: Path, min_t: float, deadline: float):
+    """A run folder of the sweep in ``out`` that is stepping past ``min_t`` with a checkpoint and a lock:
+    (folder, pid of the process holding it), with that process stopped (SIGSTOP), so its state cannot move
+    on between the look and the kill."""
+    import json
+    import signal
+    import time
+    while time.time() < deadline:
+        for folder in sorted(out.glob("runs/*")):
+            try:
+                pid = json.loads((folder / ".lock").read_text())["pid"]
+                rows = (folder / "timeseries.csv").read_text().splitlines()
+                status = json.loads((folder / "provenance.json").read_text())["session"]["status"]
+            except (OSError, ValueError, KeyError):
+                continue
+            if status != "running" or len(rows) < 3 or float(rows[-2].split(",")[0]) < min_t:
+                continue
+            os.kill(pid, signal.SIGSTOP)
+            try:                                 # still the same run, still running, now frozen
+                if (json.loads((folder / ".lock").read_text())["pid"] == pid and
+                        json.loads((folder / "provenance.json").read_text())["session"]["status"] == "running"):
+                    return folder, pid
+            except (OSError, ValueError, KeyError):
+                pass
+            os.kill(pid, signal.SIGCONT)         # it ended in between: look again
+        time.sleep(0.02)
+    raise AssertionError(f"no run of the sweep in {out} was seen stepping past t = {min_t} s with a checkpoint")
+
+
+@pytest.mark.slow
+def test_a_run_whose_worker_is_killed_resumes_from_its_checkpoint(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+    from fipy_rafts.output import read_checkpoint, read_timeseries
+    from test_faults import TINY, write_scene
+    # 400 steps of 0.01 s, a checkpoint every 0.2 s of simulated time: the first checkpoint comes after 20
+    # steps and the run goes on for 360 more after the look at t >= 0.3 s (a second of CPU on a fast machine)
+    write_scene(tmp_path, TINY.replace('end = "2 s"', 'end = "4 s"').replace('dt_initial = "1 s"',
+                                                                            'dt_initial = "0.01 s"')
+                + 'checkpoint_interval = "0.2 s"\n')
+    path = tmp_path / "study.toml"
+    # three runs on two workers: one waits while the others step, and must not be marked failed
+    path.write_text("[study]\nname = 's'\nbase = 'tiny.toml'\n[grid]\ninitial.xi = [0.1, 0.105, 0.11]\n")
+    out = tmp_path / "out"
+    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    # the sweep of `fipy-rafts sweep --workers 2`, without its figure (seconds on a busy machine)
+    code = ("import logging, sys; from fipy_rafts.study import load_study; from fipy_rafts.sweep import run_study;"
+            "logging.basicConfig(level=logging.INFO);"
+            "run_study(load_study(sys.argv[1]), sys.argv[2], workers=2, figure=False)")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(path), str(out)], stderr=subprocess.PIPE, env=env)
+    try:
+        folder, pid = _held_run(out, min_t=0.3, deadline=time.time() + 120)
+        t_checkpoint = read_checkpoint(folder / "checkpoint.npz").metadata["t"]
+        killed_rows = read_timeseries(folder / "timeseries.csv")
+        os.kill(pid, signal.SIGKILL)              # a stopped process dies of it at once
+        err = proc.communicate(timeout=180)[1].decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert 0.2 - 1e-9 <= t_checkpoint < 4.0
+    rows = read_summary(out / "summary.csv")
+    assert [r["status"] for r in rows] == ["completed"] * 3, err
+    prov = json.loads((folder / "provenance.json").read_text())
+    # the killed attempt is on record, and the last session resumed from its checkpoint
+    assert prov["session"]["status"] == "completed" and prov["session"]["restart"] is True, prov["session"]
+    (killed,) = [s for s in prov["previous_sessions"] if s["status"] == "interrupted"]
+    assert "killed" in killed["message"]
+    # rows up to the checkpoint are the killed attempt's own (same wall-time stamps), not recomputed
+    series = read_timeseries(folder / "timeseries.csv")
+    kept = killed_rows["t"] <= t_checkpoint + 1e-9
+    n = int(kept.sum())
+    assert n >= 20 and series["t"][-1] == pytest.approx(4.0)
+    assert (series["wall_time"][:n] == killed_rows["wall_time"][:n]).all()
+    assert series["t"][n] > t_checkpoint
+    # the other runs ran once, uninterrupted
+    for other in out.glob("runs/*"):
+        if other != folder:
+            session = json.loads((other / "provenance.json").read_text())
+            assert session["session"]["restart"] is False and not session["previous_sessions"], other.name
