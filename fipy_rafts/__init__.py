@@ -16,30 +16,36 @@ API is flat (``homogeneous_stretch`` is a deprecated name of :func:`homogeneous_
 import importlib
 import warnings
 
-from .mesh import MeshSpec, MembraneMesh, build_mesh
-from .output import RunFolderError, TimeSeriesError, read_snapshot, read_timeseries
-from .scene import Scene, SceneError, load_scene, scene_from_dict
-from .stability import analyze_scene, growth_rate
-from .units import UnitError, to_internal
-from .viscosity import LAWS, make_law
-from .homogeneous import homogeneous_J0
-from .wellmixed import solve_well_mixed
-
 __version__ = "0.1.0"
+
+#: the public names and the modules they come from: each module loads on first use, so that
+#: ``import fipy_rafts`` costs no numpy, SciPy, FiPy or gmsh import (the ``fipy-rafts`` command,
+#: :mod:`fipy_rafts.launcher`, then catches a Ctrl-C during those imports)
+_HOMES = {"MeshSpec": "mesh", "MembraneMesh": "mesh", "build_mesh": "mesh",
+          "RunFolderError": "output", "TimeSeriesError": "output", "read_snapshot": "output",
+          "read_timeseries": "output", "Scene": "scene", "SceneError": "scene", "load_scene": "scene",
+          "scene_from_dict": "scene", "analyze_scene": "stability", "growth_rate": "stability",
+          "UnitError": "units", "to_internal": "units", "LAWS": "viscosity", "make_law": "viscosity",
+          "homogeneous_J0": "homogeneous", "solve_well_mixed": "wellmixed",
+          "SpeciesSolver": "species", "CahnHilliard": "species", "MechanicsSolver": "mechanics",
+          "Simulation": "simulation", "run_scene": "simulation", "MonolithicSolver": "baseline",
+          "RunStopped": "simulation", "SimulationStateError": "simulation"}
 
 
 def __getattr__(name):
-    # the FiPy-based solvers load on first use (importing FiPy takes a second)
-    lazy = {"SpeciesSolver": "species", "CahnHilliard": "species", "MechanicsSolver": "mechanics",
-            "Simulation": "simulation", "run_scene": "simulation", "MonolithicSolver": "baseline",
-            "RunStopped": "simulation", "SimulationStateError": "simulation"}
-    if name in lazy:
-        return getattr(importlib.import_module(f".{lazy[name]}", __name__), name)
+    if name in _HOMES:
+        value = getattr(importlib.import_module(f".{_HOMES[name]}", __name__), name)
+        globals()[name] = value
+        return value
     if name == "homogeneous_stretch":
         warnings.warn("fipy_rafts.homogeneous_stretch is deprecated: it returns the area stretch J0; use "
                       "fipy_rafts.homogeneous_J0", DeprecationWarning, stacklevel=2)
-        return homogeneous_J0
+        return __getattr__("homogeneous_J0")
     raise AttributeError(f"module 'fipy_rafts' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
 
 
 __all__ = ["MeshSpec", "MembraneMesh", "build_mesh", "Scene", "SceneError", "load_scene",
