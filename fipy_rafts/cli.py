@@ -9,7 +9,9 @@
 
 SCENE is a path to a TOML file or the name of a scene in the repository's
 ``runs/`` folder (``convergence`` means ``runs/convergence.toml``).  Nothing else
-in the package imports this module.
+in the package imports this module but :mod:`fipy_rafts.launcher`, the process
+entry (console script and ``python -m fipy_rafts``), which also turns a Ctrl-C
+during the imports into exit status 130.
 
 Exit status: 0 done; 2 refused input (scene, command line, run folder, mesh,
 sweep folder in use, scheduler address), one line on stderr, nothing written; 3
