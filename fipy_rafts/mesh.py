@@ -22,7 +22,6 @@ import hashlib
 import json
 import logging
 import os
-import threading
 import zipfile
 from pathlib import Path
 
@@ -215,10 +214,11 @@ def _generate(spec: MeshSpec, geo_file: Path):
 
     initialized_here = not gmsh.isInitialized()
     if initialized_here:
-        # gmsh installs a SIGINT handler unless told not to, which Python allows only in the main
-        # thread (a dask worker runs its tasks in other threads)
-        gmsh.initialize(readConfigFiles=False,
-                        interruptible=threading.current_thread() is threading.main_thread())
+        # not interruptible: gmsh would set SIGINT to its default action, so that a Ctrl-C while it
+        # meshes killed the process at once, without a word or an exit status of 130 (and gmsh may set
+        # handlers only in the main thread; a dask worker runs its tasks in other threads); Python's
+        # KeyboardInterrupt comes when gmsh returns instead
+        gmsh.initialize(readConfigFiles=False, interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.clear()

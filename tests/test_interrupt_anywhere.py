@@ -2,9 +2,11 @@
 
 The command is started as a process (``python -m fipy_rafts`` and the console script) and sent SIGINT once it
 has reached a given state, seen in ``/proc/<pid>``: numpy mapped (the command's imports have begun; SciPy, FiPy
-and the rest still take a large part of a second of CPU).  Each test then checks from the files which state the
-signal met.  Before the interpreter reaches the package, a SIGINT is Python's own (it ends the process by the
-signal, or with a traceback from ``site``): no delay here is measured from the process start.
+and the rest still take a large part of a second of CPU), or gmsh's library mapped and 0.25 s of CPU spent since
+(``import gmsh`` is done, and the scene's mesh takes gmsh over half a second of CPU).  Each test then checks
+from the files which state the signal met.  Before the interpreter reaches the package, a SIGINT is Python's
+own (it ends the process by the signal, or with a traceback from ``site``): no delay here is measured from the
+process start.
 """
 import json
 import os
@@ -20,6 +22,9 @@ from test_faults import TINY, write_scene
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/maps").is_file(), reason="needs /proc/<pid>/maps (Linux)")
 
+#: a mesh of ~28 000 triangles (gmsh takes over half a second of CPU, import gmsh 0.1 s); the scene never steps
+LARGE_MESH = TINY.replace('cell_size = "1.5 um"', 'cell_size = "0.4 um"').replace('radius = "3 um"',
+                                                                                  'radius = "25 um"')
 #: the tiny scene stepping for a long time (100 000 steps of 0.01 s)
 LONG = TINY.replace('end = "2 s"', 'end = "1000 s"').replace('dt_initial = "1 s"', 'dt_initial = "0.01 s"')
 
@@ -33,9 +38,18 @@ def _maps(pid: int) -> str:
         return ""
 
 
-def _interrupt(command, tmp_path, scene_text, mapped: str, delay: float = 0.0):
-    """Start ``command run <scene> --output <tmp>/run`` with its own empty mesh cache, send SIGINT ``delay`` s
-    after a path containing ``mapped`` is in its memory map; returns (rc, stderr lines)."""
+def _cpu_seconds(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")     # utime + stime
+
+
+def _interrupt(command, tmp_path, scene_text, mapped: str, delay: float = 0.0, cpu: float = 0.0):
+    """Start ``command run <scene> --output <tmp>/run`` with its own empty mesh cache, send SIGINT once a path
+    containing ``mapped`` is in its memory map and it has spent ``cpu`` s of CPU since, ``delay`` s later;
+    returns (rc, stderr lines)."""
     scene = write_scene(tmp_path, scene_text)
     env = {**os.environ, "FIPY_RAFTS_CACHE": str(tmp_path / "cache"), "MPLBACKEND": "Agg",
            "OMP_NUM_THREADS": "1"}
@@ -45,6 +59,10 @@ def _interrupt(command, tmp_path, scene_text, mapped: str, delay: float = 0.0):
         deadline = time.time() + 120
         while mapped not in _maps(proc.pid):
             assert proc.poll() is None and time.time() < deadline, f"{mapped} never mapped"
+            time.sleep(0.005)
+        cpu0 = _cpu_seconds(proc.pid)
+        while _cpu_seconds(proc.pid) < cpu0 + cpu:
+            assert proc.poll() is None and time.time() < deadline, f"not {cpu} s of CPU after {mapped}"
             time.sleep(0.005)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
@@ -77,6 +95,14 @@ def test_ctrl_c_during_the_imports(tmp_path, command):
     _one_line(rc, err)
     assert err == ["fipy-rafts: interrupted"]      # nothing logged before: still importing
     _nothing_written(tmp_path)
+
+
+def test_ctrl_c_during_meshing(tmp_path):
+    """gmsh set SIGINT to its default action while it meshed (exit status -2, silently); now Python's
+    KeyboardInterrupt comes when gmsh returns, before the mesh is cached."""
+    rc, err = _interrupt(MODULE, tmp_path, LARGE_MESH, mapped="libgmsh", cpu=0.25)
+    _one_line(rc, err)
+    _nothing_written(tmp_path)                     # the interrupt ends the command before the mesh is cached
 
 
 @pytest.mark.parametrize("delay", [0.05, 0.2, 0.5, 1.0])
