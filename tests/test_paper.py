@@ -179,7 +179,10 @@ def test_tiny_study_makes_its_figure_and_table(tiny_cd, figures, tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     header, rows = _table_rows(md.read_text())
     assert header[:2] == ["case", "seeds"] and header[-1] == figures.CONTRAST_HEADER
-    assert [r[0] for r in rows] == ["η = 1e+07 Pa·s", "η = 1e+09 Pa·s"]
+    # 2 s runs: the creep of a tough membrane outlasts them, so max phi is over the whole run (†)
+    assert [r[0] for r in rows] == ["η = 1e+07 Pa·s (†)", "η = 1e+09 Pa·s (†)"]
+    assert "(†) the membrane's creep under the outer pressure outlasts the run" in md.read_text()
+    assert all(r[3] != "—" for r in rows)                     # a max phi all the same
     assert all(r[1] == "3" for r in rows)
     assert "the same GPCR kinetics" in text
 
