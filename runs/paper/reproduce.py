@@ -7,8 +7,11 @@
 Each study runs with `fipy_rafts.sweep.run_study` into <results>/paper-<figure> (default results/), exactly
 as `fipy-rafts sweep runs/paper/<study>.toml --output results/paper-<figure>` does: a completed run is
 skipped, an interrupted one resumes from its checkpoint, so running this again continues where it stopped.
-Cost at the converged mesh (0.15 um, 8144 cells): about 150 s of one idle core per run, ~100 runs in all
-(each study file states its own count and cost); about 2 h on 2 idle workers.
+Cost at the converged mesh (0.15 um, 8144 cells), measured on 2026-12-24 from an empty results folder
+with `/usr/bin/time -v` on 2 otherwise idle workers: 104 runs in 63.6 min wall, 6287 + 1125 s CPU
+(Fig. 3B 1358 s, Fig. 6 560 s, Fig. 5B 390 s, Fig. 3A 766 s, Figs 3C-D 222 s, Fig. 7 512 s); every run
+had the same steps as the committed one (runs/paper/summaries/), activation within 1e-4 and max phi
+within 6e-4 relative.
 """
 from __future__ import annotations
 
