@@ -529,10 +529,10 @@ def verdict(rows, observables=ENSEMBLE_OBSERVABLES, contender="staggered", basel
     Returns {observable: list of (error, contender wall, baseline wall, speed-up, kind)} and the
     lines of text that say it.
     """
+    if cost not in ("wall", "cpu"):
+        raise ValueError(f"verdict: cost must be 'wall' or 'cpu', not {cost!r}")
     out, lines = {}, []
     for name in observables:
-        if cost not in ("wall", "cpu"):
-            raise ValueError(f"verdict: cost must be 'wall' or 'cpu', not {cost!r}")
         pts = {s: [(r[cost][0], r[f"{name}_err"][0]) for r in rows if r["solver"] == s and not r["reference"]]
                for s in (contender, baseline)}
         env_c, env_b = _envelope(pts[contender]), _envelope(pts[baseline])

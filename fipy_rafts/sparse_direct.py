@@ -290,13 +290,8 @@ class DirectSolver:
     def _superlu(self, A):
         pat = self._pattern
         B = sp.csc_matrix((A.data[pat.gather], pat.p_indices, pat.p_indptr), shape=A.shape)
-        if pat.symmetric_mode:
-            return spla.splu(B, permc_spec=pat.permc_spec, diag_pivot_thresh=self.diag_pivot_thresh,
-                             options=dict(SymmetricMode=True))
-        if self.symmetric_mode is None:
-            return spla.splu(B, permc_spec=pat.permc_spec, diag_pivot_thresh=1.0)
-        return spla.splu(B, permc_spec=pat.permc_spec, diag_pivot_thresh=self.diag_pivot_thresh,
-                         options=dict(SymmetricMode=False))
+        return spla.splu(B, permc_spec=pat.permc_spec, diag_pivot_thresh=self._threshold(pat.symmetric_mode),
+                         options=dict(SymmetricMode=pat.symmetric_mode))
 
     def _pardiso_iparm(self):
         """PARDISO controls (1-based iparm): MKL's nonsymmetric defaults except where noted."""
