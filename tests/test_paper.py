@@ -355,3 +355,25 @@ def test_inhibition_correlation_moves_the_activation_earlier():
         res = fr.solve_well_mixed(s, np.linspace(0, 1200, 1201), rtol=1e-9, atol=1e-12, mechanics="quasi-static")
         peaks.append(float(res.t[np.argmax(res.xi)]))
     assert peaks[0] > peaks[1] > peaks[2], peaks
+
+
+def test_compare_summaries_pairs_runs_by_label_and_reports_the_largest_difference(tmp_path, capsys):
+    cs = _module("compare_summaries")
+    old = {"a": {"run": "a", "steps": "10", "activation_time": "400"},
+           "b": {"run": "b", "steps": "12", "activation_time": "nan"}}
+    new = {"b": {"run": "b", "steps": "12", "activation_time": "1"}, "a": {"run": "a", "steps": "10",
+                                                                            "activation_time": "404"}}
+    c = cs.compare(old, new, ("activation_time",))
+    assert c["runs"] == 2 and c["same_steps"] and c["activation_time"] == pytest.approx(0.01)
+    assert not cs.compare(old, dict(new, a=dict(new["a"], steps="11")), ("activation_time",))["same_steps"]
+    for parent, rows in (("old", old), ("new", new)):
+        folder = tmp_path / parent / "paper-figX"
+        folder.mkdir(parents=True)
+        with open(folder / "summary.csv", "w") as fh:
+            fh.write("run,steps,activation_time,wall_time_s,cpu_time_s\n")
+            for r in rows.values():
+                fh.write(f"{r['run']},{r['steps']},{r['activation_time']},5,4\n")
+    assert cs.main([str(tmp_path / "old"), str(tmp_path / "new"), "--observables", "activation_time"]) == 0
+    line = next(l for l in capsys.readouterr().out.splitlines() if l.startswith("| paper-figX"))
+    assert "2 of 2" in line and "1.0e-02" in line and line.endswith("| 10 | 8 |")
+    assert cs.main([str(tmp_path / "old"), str(tmp_path / "nowhere")]) == 2
