@@ -377,3 +377,11 @@ def test_compare_summaries_pairs_runs_by_label_and_reports_the_largest_differenc
     line = next(l for l in capsys.readouterr().out.splitlines() if l.startswith("| paper-figX"))
     assert "2 of 2" in line and "1.0e-02" in line and line.endswith("| 10 | 8 |")
     assert cs.main([str(tmp_path / "old"), str(tmp_path / "nowhere")]) == 2
+
+
+def test_fig3A_paired_spread_uses_the_seeds_every_viscosity_ran(figures):
+    groups = {(1e-9, 2.0): [{"seed": 1.0, "max_phi_after_creep": 1.20}, {"seed": 2.0, "max_phi_after_creep": 1.10}],
+              (1e-4, 2.0): [{"seed": 1.0, "max_phi_after_creep": 1.26}, {"seed": 2.0, "max_phi_after_creep": 1.11},
+                            {"seed": 3.0, "max_phi_after_creep": 2.00}]}        # seed 3 ran at one eta only
+    spread = figures._paired_spread(groups, [1e-9, 1e-4], [2.0])
+    assert spread[2.0] == pytest.approx(0.05)                                   # seed 1: 1.26 / 1.20 - 1

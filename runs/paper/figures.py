@@ -346,9 +346,28 @@ def fig3A(sw: Sweep, out: Path, others):
         v = [1 + means[(eta, E)] for eta in etas if math.isfinite(means.get((eta, E), math.nan))]
         if len(v) > 1:
             worst = max(worst, (max(v) - min(v)) / min(v))
+    paired = _paired_spread(groups, etas, moduli)
     claims.append(("weak viscosities (1e-3–1e5 Pa·s) barely matter: max φ within 2 % across η at each E",
-                   worst <= 0.02 if len(etas) > 1 else None, f"largest relative difference {worst:.4f}"))
+                   worst <= 0.02 if len(etas) > 1 else None, f"largest relative difference {worst:.4f}; per seed "
+                   "(the seeds every η ran), largest spread across η: "
+                   + ", ".join(f"{E:g} MPa: {paired[E]:.4f}" for E in moduli if math.isfinite(paired[E]))))
     return fig, table, claims
+
+
+def _paired_spread(groups, etas, moduli):
+    """Per E, the largest (max − min)/min of max φ across the viscosities over the seeds that every
+    viscosity ran (a paired comparison: the same ligand pattern at each η)."""
+    out = {}
+    for E in moduli:
+        by_seed = [{r.get("seed"): r.get("max_phi_after_creep") for r in groups.get((eta, E), [])} for eta in etas]
+        seeds = set.intersection(*(set(d) for d in by_seed)) if by_seed else set()
+        spreads = []
+        for seed in seeds:
+            v = [d[seed] for d in by_seed]
+            if all(isinstance(x, float) and math.isfinite(x) for x in v):
+                spreads.append((max(v) - min(v)) / min(v))
+        out[E] = max(spreads) if spreads else math.nan
+    return out
 
 
 # ------------------------------------------------------------------ Figs 3C-D
