@@ -619,18 +619,21 @@ def run_scene(scene, outdir, restart: bool = False, overwrite: bool = False) -> 
     mesh = build_mesh(scene.mesh_spec()) if model != "well-mixed" else None
     run = RunDirectory(outdir)
     with stop_on_signals(), run.session(restart=restart, overwrite=overwrite):
-        if model == "well-mixed":
-            run.write_provenance(scene.to_toml(), mesh_quality={}, extra={"model": model})
-            return _supervised(run, wall, lambda: _well_mixed_session(scene, run, wall))
-        sim = Simulation(scene, run, mesh=mesh)
+        sim, quality, extra = None, {}, {"model": model}
         try:
-            sim.initialise(restart=restart)
+            if model != "well-mixed":           # (a well-mixed run has no restart: refused above)
+                sim = Simulation(scene, run, mesh=mesh)
+                sim.initialise(restart=restart)
+                quality, extra["solver"] = sim.mesh.quality(), "staggered"
+            run.write_provenance(scene.to_toml(), mesh_quality=quality, extra=extra, restart=restart)
         except BaseException:
+            # a new run that could not start (an error, or a signal before or between the session's
+            # first two files: scene.toml, then provenance.json) leaves nothing behind
             if not restart:
-                run.clear()         # a new run that could not start leaves nothing behind
+                run.clear()
             raise
-        run.write_provenance(scene.to_toml(), mesh_quality=sim.mesh.quality(),
-                             extra={"model": model, "solver": "staggered"}, restart=restart)
+        if sim is None:
+            return _supervised(run, wall, lambda: _well_mixed_session(scene, run, wall))
 
         def body():
             sim.evolve()

@@ -116,3 +116,28 @@ def test_ctrl_c_at_any_moment(tmp_path, delay):
         assert not (run / ".lock").exists()
         status = json.loads((run / "provenance.json").read_text())["session"]["status"]
         assert status == "interrupted" and (run / "checkpoint.npz").is_file()
+
+
+@pytest.mark.parametrize("model", ["species", "well-mixed"])
+def test_a_signal_between_the_first_two_files_of_a_run_leaves_no_folder(tmp_path, monkeypatch, model):
+    """A SIGINT that lands after scene.toml is written and before provenance.json (the session's first
+    two files) left a folder with scene.toml alone, which a later run refused as "holds the results of an
+    earlier run (status unknown)"; the interrupt test at a 1 s delay hit it once on a fresh clone."""
+    from fipy_rafts.interrupts import Interrupted
+    from fipy_rafts.output import run_folder
+    from fipy_rafts.simulation import run_scene
+    from fipy_rafts.scene import load_scene
+    from test_faults import write_scene
+
+    real = run_folder.atomic_write_json
+
+    def interrupted(path, record, *a, **k):
+        if path.name == "provenance.json":
+            raise Interrupted(signal.SIGINT)
+        return real(path, record, *a, **k)
+
+    monkeypatch.setattr(run_folder, "atomic_write_json", interrupted)
+    scene = load_scene(write_scene(tmp_path, TINY.replace('model = "species"', f'model = "{model}"')))
+    with pytest.raises(Interrupted):
+        run_scene(scene, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
